@@ -8,7 +8,7 @@ import importlib
 import sys
 
 # Modules that contribute subcommands, in help order.
-SUBCOMMAND_MODULES = ["safeyaw.demo", "safeyaw.bench", "safeyaw.montecarlo"]
+SUBCOMMAND_MODULES = ["safeyaw.demo", "safeyaw.bench", "safeyaw.montecarlo", "safeyaw.plot"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -39,7 +39,15 @@ from safeyaw.sim.scenario import (
     scenario_to_dict,
 )
 
-__all__ = ["add_parser", "run_study", "summarise", "wilson_interval"]
+__all__ = [
+    "add_parser",
+    "load_results",
+    "mcnemar_exact",
+    "paired_counts",
+    "run_study",
+    "summarise",
+    "wilson_interval",
+]
 
 Z95 = 1.959963984540054
 
@@ -54,6 +62,50 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     centre = (p + z2 / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / den
     return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value for a paired binary comparison.
+
+    ``b`` and ``c`` are the discordant pair counts (A succeeded and B failed, and the
+    reverse). Under the null hypothesis each discordant pair goes either way with
+    probability 1/2, so the p-value is the two-sided binomial tail
+    min(1, 2 P[X <= min(b, c)]) with X ~ Bin(b + c, 1/2); 1 when there is no discordant pair.
+    """
+    for name, v in (("b", b), ("c", c)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"{name} must be an int >= 0, got {v!r}")
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    # exact integer arithmetic: the tail sum cannot underflow or lose digits
+    tail = sum(math.comb(n, i) for i in range(k + 1))
+    return min(1.0, 2 * tail / 2**n)
+
+
+def paired_counts(
+    records: list[dict[str, Any]], method_a: str, method_b: str, outcome: str
+) -> dict[str, int]:
+    """Pair the flights two methods flew on the same obstacle sets.
+
+    Returns the 2 x 2 table of ``outcome`` ("collision_free" or "safe") over the flights
+    both methods completed (flights whose worker raised are left out of both):
+    ``both``, ``a_only`` (b of McNemar), ``b_only`` (c), ``neither`` and ``pairs``.
+    """
+    if outcome not in ("collision_free", "safe"):
+        raise ValueError(f"outcome must be 'collision_free' or 'safe', got {outcome!r}")
+    by = {m: {} for m in (method_a, method_b)}
+    for r in records:
+        if r["method"] in by and r.get("metrics") is not None:
+            by[r["method"]][r["flight"]] = bool(r["metrics"][outcome])
+    common = sorted(set(by[method_a]) & set(by[method_b]))
+    table = {"both": 0, "a_only": 0, "b_only": 0, "neither": 0, "pairs": len(common)}
+    for i in common:
+        a, b = by[method_a][i], by[method_b][i]
+        key = "both" if a and b else "a_only" if a else "b_only" if b else "neither"
+        table[key] += 1
+    return table
 
 
 # ------------------------------------------------------------------ workers
@@ -292,6 +344,53 @@ def results_document(
         },
         "flights": records,
     }
+
+
+def load_results(folder: str | Path) -> dict[str, dict[str, Any]]:
+    """Read every ``montecarlo-*.json`` of a folder and merge them per profile.
+
+    Runs of one profile merge when they share the scenario hash, the seed and the
+    closed-loop options (e.g. one run per method); a method that appears twice, or runs
+    that differ in any of those, raise ``ValueError`` naming the files.
+
+    Returns
+    -------
+    dict
+        ``{profile: doc}`` in file-name order, where ``doc`` has the keys of a results
+        document (``scenario``, ``scenario_hash``, ``seed``, ``options``, ``methods`` in
+        :data:`METHODS` order, ``flights`` = the records, ``summary`` recomputed,
+        ``timing.wall_s`` summed) plus ``files``.
+    """
+    paths = sorted(Path(folder).glob("montecarlo-*.json"))
+    if not paths:
+        raise ValueError(f"no montecarlo-*.json results in {folder}")
+    merged: dict[str, dict[str, Any]] = {}
+    for path in paths:
+        doc = json.loads(path.read_text())
+        prof = doc["profile"]
+        if prof not in merged:
+            merged[prof] = {**doc, "files": [path.name], "methods": list(doc["methods"])}
+            merged[prof]["timing"] = dict(doc["timing"])
+            continue
+        m = merged[prof]
+        for key in ("scenario_hash", "seed", "options"):
+            if doc[key] != m[key]:
+                raise ValueError(
+                    f"{path.name} and {m['files'][0]} are runs of profile {prof} with "
+                    f"different {key}; put them in separate folders"
+                )
+        twice = set(doc["methods"]) & set(m["methods"])
+        if twice:
+            raise ValueError(f"method(s) {sorted(twice)} of {prof} appear in {m['files']} "
+                             f"and {path.name}")  # fmt: skip
+        m["methods"] += doc["methods"]
+        m["flights"] = m["flights"] + doc["flights"]
+        m["files"].append(path.name)
+        m["timing"]["wall_s"] += doc["timing"]["wall_s"]
+    for m in merged.values():
+        m["methods"] = [k for k in METHODS if k in m["methods"]]
+        m["summary"] = summarise(m["flights"], m["methods"])
+    return merged
 
 
 # ------------------------------------------------------------------ CLI

@@ -1,0 +1,133 @@
+"""Study statistics and figures (``safeyaw.montecarlo`` statistics, ``safeyaw plot``).
+
+References: scipy.stats.binomtest (its exact two-sided p-value and its Wilson interval)
+and the worked values of Newcombe (1998), "Two-sided confidence intervals for the single
+proportion", Statistics in Medicine 17, Table I (method 3, the Wilson score interval).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+from safeyaw.montecarlo import mcnemar_exact, paired_counts, wilson_interval
+
+# Newcombe (1998) Table I, Wilson score interval without continuity correction
+NEWCOMBE_WILSON = [
+    (81, 263, 0.2553, 0.3662),
+    (15, 148, 0.0624, 0.1605),
+    (0, 20, 0.0000, 0.1611),
+    (1, 29, 0.0061, 0.1718),
+]
+
+
+@pytest.mark.parametrize(("k", "n", "lo", "hi"), NEWCOMBE_WILSON)
+def test_wilson_matches_newcombe(k, n, lo, hi):
+    a, b = wilson_interval(k, n)
+    assert a == pytest.approx(lo, abs=6e-5) and b == pytest.approx(hi, abs=6e-5)
+
+
+def test_wilson_matches_scipy():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(1, 400))
+        k = int(rng.integers(0, n + 1))
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        a, b = wilson_interval(k, n)
+        assert a == pytest.approx(ci.low, abs=1e-9) and b == pytest.approx(ci.high, abs=1e-9)
+
+
+def test_mcnemar_matches_scipy_binomtest():
+    for b in range(0, 40):
+        for c in range(0, 40, 3):
+            if b + c == 0:
+                assert mcnemar_exact(0, 0) == 1.0
+                continue
+            ref = binomtest(b, b + c, 0.5, alternative="two-sided").pvalue
+            assert mcnemar_exact(b, c) == pytest.approx(ref, rel=1e-12)
+
+
+def test_mcnemar_hand_values():
+    # b = 1, c = 9: 2 (C(10,0) + C(10,1)) / 2^10 = 22 / 1024
+    assert mcnemar_exact(1, 9) == pytest.approx(22 / 1024, rel=1e-15)
+    assert mcnemar_exact(9, 1) == mcnemar_exact(1, 9)
+    assert mcnemar_exact(5, 5) == 1.0
+    # large discordant counts stay exact: b = 0, c = 200 gives 2^-199
+    assert mcnemar_exact(0, 200) == pytest.approx(2.0**-199, rel=1e-12)
+
+
+@pytest.mark.parametrize(("b", "c"), [(-1, 2), (1.5, 2), (True, 1), (2, "3")])
+def test_mcnemar_rejects_bad_counts(b, c):
+    with pytest.raises(ValueError, match="must be an int >= 0"):
+        mcnemar_exact(b, c)
+
+
+def _rec(method, flight, ok):
+    return {"method": method, "flight": flight, "metrics": {"collision_free": ok, "safe": ok}}
+
+
+def test_paired_counts_pairs_by_flight():
+    recs = [_rec("a", i, ok) for i, ok in enumerate([1, 1, 0, 0, 1])]
+    recs += [_rec("b", i, ok) for i, ok in enumerate([1, 0, 1, 0])]
+    recs.append({"method": "b", "flight": 4, "metrics": None})  # an errored flight: unpaired
+    t = paired_counts(recs, "a", "b", "collision_free")
+    assert t == {"both": 1, "a_only": 1, "b_only": 1, "neither": 1, "pairs": 4}
+    with pytest.raises(ValueError, match="outcome"):
+        paired_counts(recs, "a", "b", "lucky")
+
+
+def test_plot_command_writes_the_figures(tmp_path, capsys):
+    """A tiny study (2 short sine flights x 2 methods) -> PNGs and the McNemar files; the
+    re-flown example flights reproduce the stored metrics."""
+    from PIL import Image
+
+    from safeyaw.cli import main
+
+    argv = ["montecarlo", "--profile", "sine", "--flights", "2", "--jobs", "1"]
+    argv += ["--duration", "2.0", "--out", str(tmp_path), "--no-progress"]
+    for method in ("safety-aware", "look-ahead"):
+        assert main([*argv, "--method", method]) == 0
+    capsys.readouterr()
+    assert main(["plot", str(tmp_path)]) == 0
+    out, err = capsys.readouterr()
+    assert "McNemar" in out and "look-ahead" in out
+    assert "does not reproduce" not in err
+    for name in ("success_rates.png", "trajectories-sine.png", "yaw_barrier-sine.png"):
+        with Image.open(tmp_path / name) as im:
+            assert im.format == "PNG" and im.size[0] > 300 and im.size[1] > 200
+    rows = json.loads((tmp_path / "mcnemar.json").read_text())
+    assert {r["outcome"] for r in rows} == {"collision_free", "safe"}
+    for r in rows:
+        assert r["profile"] == "sine" and r["heuristic"] == "look-ahead" and r["pairs"] == 2
+        assert r["both"] + r["ours_only"] + r["heuristic_only"] + r["neither"] == 2
+        assert r["p_value"] == mcnemar_exact(r["ours_only"], r["heuristic_only"])
+        assert math.isclose(r["difference"], r["rate_ours"] - r["rate_heuristic"])
+    assert (tmp_path / "mcnemar.txt").read_text().startswith("McNemar")
+    # a folder without results is an error, not an empty figure
+    assert main(["plot", str(tmp_path / "empty")]) == 2
+    assert "no montecarlo" in capsys.readouterr().err
+
+
+def test_load_results_refuses_mixed_runs(tmp_path):
+    from safeyaw.montecarlo import load_results
+
+    doc = {
+        "profile": "sine",
+        "scenario_hash": "x",
+        "seed": 0,
+        "options": {},
+        "methods": ["fixed"],
+        "flights": [],
+        "timing": {"wall_s": 1.0},
+    }
+    (tmp_path / "montecarlo-a.json").write_text(json.dumps(doc))
+    (tmp_path / "montecarlo-b.json").write_text(json.dumps({**doc, "seed": 1}))
+    with pytest.raises(ValueError, match="different seed"):
+        load_results(tmp_path)
+    (tmp_path / "montecarlo-b.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="appear in"):
+        load_results(tmp_path)
