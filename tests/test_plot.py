@@ -131,3 +131,31 @@ def test_load_results_refuses_mixed_runs(tmp_path):
     (tmp_path / "montecarlo-b.json").write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="appear in"):
         load_results(tmp_path)
+
+
+def test_animate_writes_a_gif_with_the_expected_frames(tmp_path, capsys):
+    """1.0 s of flight at 5 frames/s: frames at 0, 0.2, ..., 1.0 s -> 6 frames."""
+    from PIL import Image
+
+    from safeyaw.cli import main
+
+    out = tmp_path / "flight.gif"
+    argv = ["animate", "--profile", "sine", "--flight", "1", "--duration", "1.0", "--fps", "5"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "6 frames" in capsys.readouterr().out
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == 6
+    assert main([*argv, "--out", str(tmp_path / "flight.avi")]) == 2
+    assert ".gif or .mp4" in capsys.readouterr().err
+    assert main([*argv, "--fps", "0", "--out", str(out)]) == 2
+    assert "fps must be in (0, 60]" in capsys.readouterr().err
+
+
+def test_frame_ticks_sample_every_period():
+    from safeyaw.animate import frame_ticks
+
+    t = np.arange(501) * 0.002  # 1 s at 500 Hz
+    np.testing.assert_array_equal(frame_ticks(t, 10.0, 1.0), np.arange(11) * 50)
+    np.testing.assert_array_equal(frame_ticks(t, 10.0, 2.0), np.arange(6) * 100)
+    with pytest.raises(ValueError, match="speed must be in"):
+        frame_ticks(t, 10.0, 0.0)

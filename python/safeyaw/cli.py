@@ -8,7 +8,13 @@ import importlib
 import sys
 
 # Modules that contribute subcommands, in help order.
-SUBCOMMAND_MODULES = ["safeyaw.demo", "safeyaw.bench", "safeyaw.montecarlo", "safeyaw.plot"]
+SUBCOMMAND_MODULES = [
+    "safeyaw.demo",
+    "safeyaw.bench",
+    "safeyaw.montecarlo",
+    "safeyaw.plot",
+    "safeyaw.animate",
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

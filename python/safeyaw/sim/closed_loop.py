@@ -208,7 +208,9 @@ class FlightResult:
 
     ``trace`` keys: t_s (T,), r_m (T, 3), r_d_m (T, 3), v_m_s (T, 3), yaw_rad, psi_d_rad,
     mu_m_s2 (T, 3), qp_status, obstacles_m (T, N, 3) (truth), tracked (T,) count of tracks
-    the controller saw, detections: list of (t_capture, id).
+    the controller saw, detections: list of (t_capture, id); with the core backend also
+    perception: per tick the controller's perception input (r_k, theta_k, h_k, tau_k)
+    arrays, from which the risk density of that tick follows.
     """
 
     metrics: FlightMetrics
@@ -307,6 +309,12 @@ class _CoreStepper:
             status,
             self._obs.count,
         )
+
+    def perception_input(self) -> tuple[np.ndarray, ...]:
+        """The last step's perception input: r_k [m], theta_k [rad], h_k [m/s^2], tau_k [s]."""
+        pin = self._work.perception_in
+        n = pin.count
+        return tuple(np.array(list(a)[:n]) for a in (pin.r_m, pin.theta_rad, pin.h, pin.tau_s))
 
 
 class _ReferenceStepper:
@@ -416,6 +424,8 @@ def fly(
         truth_at_capture = obstacles.positions(t[capture_tick])  # (F, N, 3)
     frame_index = {int(k): i for i, k in enumerate(capture_tick)}
     upd = tracks.update
+    record_perception = options.record and options.backend == "core"
+    perception_log: list[tuple[np.ndarray, ...]] = []
     crash: str | None = None
     for k in range(n_ticks):
         tk = float(t[k])
@@ -443,6 +453,8 @@ def fly(
         except SafeyawError as exc:
             crash = f"controller error: {exc}"
             break
+        if record_perception:
+            perception_log.append(stepper.perception_input())
         mu_log.append(mu)
         psi_log.append(psi_d)
         qp_log.append(qp_status)
@@ -477,6 +489,8 @@ def fly(
             "tracked": np.array(ntr_log),
             "detections": detections,
         }
+        if record_perception:
+            trace["perception"] = perception_log
     return FlightResult(metrics, time.perf_counter() - wall0, trace)
 
 
