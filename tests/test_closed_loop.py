@@ -196,3 +196,27 @@ def test_a_crash_ends_the_flight_and_fails_it(monkeypatch):
     assert m.crashed and m.crash == "ground"
     assert not m.collision_free and not m.safe
     assert 0.3 < m.duration_s < 0.6
+
+
+def test_dask_scheduler_gives_the_local_records():
+    """The same 2 x 2 short flights on a Dask LocalCluster (2 worker processes) and in
+    this process: identical metrics, in the same order."""
+    import distributed  # the test extra installs safeyaw[dask]
+
+    from safeyaw.montecarlo import run_study
+
+    sc = load_scenario("sine")
+    opts = FlightOptions(duration_s=2.0)
+    local = run_study(sc, ["safety-aware", "look-ahead"], 2, seed=3, jobs=1, options=opts)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        remote = run_study(
+            sc, ["safety-aware", "look-ahead"], 2, seed=3, options=opts,
+            scheduler=cluster.scheduler_address,
+        )  # fmt: skip
+    assert [(r["method"], r["flight"]) for r in remote] == [
+        (r["method"], r["flight"]) for r in local
+    ]
+    assert json.dumps([r["metrics"] for r in remote]) == json.dumps([r["metrics"] for r in local])
+    assert sum(r["metrics"]["detections"] for r in local) > 0

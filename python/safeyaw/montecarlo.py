@@ -118,9 +118,16 @@ def _init(scenario: Scenario, seed: int, options: FlightOptions) -> None:
 
 
 def _one(method: str, flight: int) -> dict[str, Any]:
+    return _fly_record(_CTX["scenario"], _CTX["seed"], _CTX["options"], method, flight)
+
+
+def _fly_record(
+    scenario: Scenario, seed: int, options: FlightOptions, method: str, flight: int
+) -> dict[str, Any]:
+    """One flight's record (the unit of work of both the process pool and Dask)."""
     t0 = time.perf_counter()
     try:
-        res = run_flight(_CTX["scenario"], flight, method, _CTX["seed"], _CTX["options"])
+        res = run_flight(scenario, flight, method, seed, options)
     except (ValueError, ArithmeticError) as exc:
         # a negative C status mid-flight (SafeyawError is a ValueError) ends that flight; it
         # is recorded, not raised, so one flight cannot stop a study (and the exception
@@ -158,6 +165,7 @@ def run_study(
     jobs: int = 1,
     options: FlightOptions | None = None,
     progress: bool = False,
+    scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
     """Fly ``flights`` flights per method; returns one record per flight, sorted by
     (method order, flight), identical for any ``jobs``.
@@ -176,6 +184,10 @@ def run_study(
     options : FlightOptions, optional
     progress : bool
         Show a tqdm bar on stderr.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:8786``); the flights then
+        run on its workers (``jobs`` is ignored), which need safeyaw installed. Needs the
+        ``safeyaw[dask]`` extra. The records are the same as the local runner's.
     """
     options = FlightOptions() if options is None else options
     for m in methods:
@@ -190,7 +202,9 @@ def run_study(
     bar = _progress(len(tasks), progress, f"{scenario.name} x {len(methods)} method(s)")
     records: list[dict[str, Any]] = []
     try:
-        if jobs == 1:
+        if scheduler is not None:
+            records = _run_dask(scheduler, scenario, seed, options, tasks, bar)
+        elif jobs == 1:
             _init(scenario, seed, options)
             for m, i in tasks:
                 records.append(_one(m, i))
@@ -210,6 +224,28 @@ def run_study(
             bar.close()
     order = {m: k for k, m in enumerate(methods)}
     records.sort(key=lambda r: (order[r["method"]], r["flight"]))
+    return records
+
+
+def _run_dask(scheduler, scenario, seed, options, tasks, bar) -> list[dict[str, Any]]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError as exc:
+        raise ValueError(
+            "scheduler needs Dask: pip install 'safeyaw[dask]' (dask[distributed])"
+        ) from exc
+    records = []
+    with Client(scheduler) as client:
+        scattered = client.scatter([scenario, options], broadcast=True)
+        futures = [
+            client.submit(_fly_record, scattered[0], seed, scattered[1], m, i, pure=False)
+            for m, i in tasks
+        ]
+        for fut in dask_completed(futures):
+            records.append(fut.result())
+            if bar is not None:
+                bar.update()
     return records
 
 
@@ -318,6 +354,7 @@ def results_document(
     options: FlightOptions,
     records: list[dict[str, Any]],
     wall_s: float,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """The JSON document of one run."""
     per_flight = [r["wall_s"] for r in records]
@@ -334,6 +371,7 @@ def results_document(
         "flights_per_method": flights,
         "seed": seed,
         "jobs": jobs,
+        "scheduler": scheduler,
         "summary": summarise(records, methods),
         "timing": {
             "wall_s": wall_s,
@@ -428,6 +466,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--tracks-timeout", type=float, default=1.0, help="track expiry [s] (default: 1, as in C)"
     )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the flights on a Dask scheduler (tcp://host:8786; needs safeyaw[dask])",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_main)
     return p
@@ -451,13 +494,19 @@ def _main(args: argparse.Namespace) -> int:
               file=sys.stderr)  # fmt: skip
         return 2
     t0 = time.perf_counter()
-    records = run_study(
-        scenario, methods, flights, seed, args.jobs, options, progress=not args.no_progress
-    )
+    try:
+        records = run_study(
+            scenario, methods, flights, seed, args.jobs, options, not args.no_progress,
+            args.scheduler,
+        )  # fmt: skip
+    except (ValueError, OSError) as exc:  # no Dask, or no scheduler at that address
+        print(f"safeyaw montecarlo: error: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     doc = results_document(
-        scenario, args.overrides, methods, flights, seed, args.jobs, options, records, wall
-    )
+        scenario, args.overrides, methods, flights, seed, args.jobs, options, records, wall,
+        args.scheduler,
+    )  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"montecarlo-{scenario.name}-{args.method}-s{seed}-n{flights}.json"
