@@ -1,0 +1,628 @@
+"""A local ``udp://`` fake Crazyflie that an unmodified cflib connects to.
+
+What it is
+----------
+:class:`FakeCrazyflie` serves one UDP socket (``udp://127.0.0.1:PORT``; cflib's udp
+driver puts one raw CRTP packet, header byte + payload, in each datagram). It speaks
+the CRTP services cflib's connection sequence and the safeyaw tools use:
+
+- link control (port 15): the "Bitcraze Crazyflie" source string, echo, null packets;
+- platform (port 13): the CRTP protocol version (12) and the app channel (channel 2);
+- memory (port 4): zero memories;
+- log (port 5): TOC v2, create/append/start/stop/delete/reset blocks, periodic data
+  with a 24-bit millisecond timestamp;
+- param (port 2): TOC v2, read, write (commander, high-level commander, console and
+  misc packets are accepted and ignored).
+
+Behind it, :class:`FakeApp` runs the host-compiled app logic of
+``firmware/app/src/safeyaw_app.c`` through :mod:`safeyaw.core`: app-channel packets go
+through the same ``sy_protocol_handle`` (decoder, replay rule, obstacle tracks) and are
+answered with the same ``sy_protocol_encode`` ACK; the "stabilizer" tick runs the same
+``sy_controller_step`` at 500 Hz with the adapter's param staging (a rejected knob set
+is reverted and counted in ``syApp.paramRej``), the same diagnostics, the same timing
+window (p50/p99/max over 256 steps, refreshed every 100 ms) and the optional telemetry
+packets. Params and logs are the app's names and types (:mod:`safeyaw.cf.names`).
+
+What it is not (say so when quoting results)
+--------------------------------------------
+- No plant and no estimator: the pose is scripted (:class:`ScriptedFlight`, by
+  default a hover at (0, 0, 1) m, yaw 0) and the commander's setpoint is that pose.
+  The controller runs while ``stabilizer.controller`` is 6 (the app's controller
+  selected), as on the Crazyflie; its torques go nowhere.
+- Both firmware tasks run in one thread, so the sharing is race-free by construction
+  and ``syApp.lockMiss`` stays 0; compute times are host microseconds, and the DWT
+  cycle logs (``syTime.cyc*``) are 0 (no cycle counter on the host).
+- ``with_app=False`` is a Crazyflie without the app: no ``sy*`` params or logs, app
+  channel packets dropped, so the tools' "app not flashed" errors can be tested.
+
+Run one by hand: ``python -m safeyaw.cf.fake --port 19850`` then point any tool at
+``udp://127.0.0.1:19850``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import select
+import socket
+import struct
+import threading
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from safeyaw.cf.names import (
+    APP_LOGS,
+    APP_PARAMS,
+    CONTROLLER_OOT,
+    FIRMWARE_LOGS,
+    FIRMWARE_PARAMS,
+    Entry,
+)
+
+__all__ = ["FakeApp", "FakeCrazyflie", "ScriptedFlight"]
+
+CRTP_PROTOCOL_VERSION = 12  # >= 4: TOC and param v2, as current firmware
+PORT_PARAM, PORT_MEM, PORT_LOG, PORT_PLATFORM, PORT_LINK = 2, 4, 5, 13, 15
+APP_CHANNEL = 2
+STEP_HZ = 500  # SY_APP_RATE_HZ
+TIMING_WINDOW = 256  # SY_APP_WINDOW
+STATS_PERIOD_S = 0.1  # SY_APP_STATS_MS
+G_M_S2 = 9.81  # SY_APP_G_M_S2
+LOG_MAX_BLOCKS, LOG_MAX_OPS = 16, 128  # log.c capacities
+
+# CRTP type ids: (param TOC type, log TOC type, struct format).
+_TYPES = {
+    "PARAM_FLOAT": (0x06, "<f"),
+    "PARAM_INT32": (0x02, "<i"),
+    "PARAM_UINT16": (0x09, "<H"),
+    "PARAM_UINT8": (0x08, "<B"),
+    "PARAM_UINT32": (0x0A, "<I"),
+    "LOG_FLOAT": (0x07, "<f"),
+    "LOG_INT32": (0x06, "<i"),
+    "LOG_UINT32": (0x03, "<I"),
+    "LOG_UINT16": (0x02, "<H"),
+    "LOG_UINT8": (0x01, "<B"),
+}
+# Log fetch types (cflib LogTocElement ids) -> struct format.
+_LOG_FETCH = {1: "<B", 2: "<H", 3: "<I", 4: "<b", 5: "<h", 6: "<i", 7: "<f", 8: "<e"}
+
+
+def _header(port: int, channel: int) -> int:
+    return (port & 0x0F) << 4 | 0x0C | (channel & 0x03)
+
+
+@dataclass(frozen=True)
+class ScriptedFlight:
+    """The fake's pose: a hover at ``position_m`` with yaw ``yaw_rad``, or any
+    ``position_fn(t) -> (x, y, z)`` [m] (velocity by a central difference).
+
+    The setpoint the fake's commander streams is this pose (position mode, no yaw
+    setpoint), so the controller sees zero tracking error.
+    """
+
+    position_m: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    yaw_rad: float = 0.0
+    position_fn: Callable[[float], tuple[float, float, float]] | None = None
+
+    def pose(self, t_s: float) -> tuple[list[float], list[float]]:
+        """Position [m] and velocity [m/s] at ``t_s``."""
+        if self.position_fn is None:
+            return list(self.position_m), [0.0, 0.0, 0.0]
+        h = 1e-3
+        p = [float(v) for v in self.position_fn(t_s)]
+        a, b = self.position_fn(t_s + h), self.position_fn(max(t_s - h, 0.0))
+        dt = h + min(h, t_s)
+        return p, [(float(x) - float(y)) / dt for x, y in zip(a, b, strict=True)]
+
+
+class _Diag:
+    """``sy_app_diag_t``: what the app's logs read."""
+
+    def __init__(self) -> None:
+        for name in (
+            "psi_d_rad", "gamma_max", "delta", "min_h_m_s2", "cbf_relax", "acc_z_m_s2",
+        ):  # fmt: skip
+            setattr(self, name, 0.0)
+        for name in (
+            "qp_status", "status", "qp_iterations", "n_tracks", "lock_miss", "param_rej",
+            "step_err", "rx_ok", "rx_bad", "us", "cycles", "us_p50", "us_p99", "us_max",
+            "cyc_p50", "cyc_p99", "cyc_max",
+        ):  # fmt: skip
+            setattr(self, name, 0)
+
+
+class _Namespace:
+    """Attribute holder for the adapter's statics (``g_ctl``, ``g_cfg``, ...)."""
+
+
+def _resolve(root: dict[str, object], address: str) -> tuple[object, str | int]:
+    """(container, key) of an adapter address such as ``g_ctl.user.h_diag[0]``."""
+    parts = address.replace("]", "").replace("[", ".").split(".")
+    obj = root[parts[0]]
+    for part in parts[1:-1]:
+        obj = obj[int(part)] if part.isdigit() else getattr(obj, part)  # type: ignore[index]
+    last = parts[-1]
+    return obj, int(last) if last.isdigit() else last
+
+
+class _Var:
+    """A param or log entry bound to its storage."""
+
+    def __init__(self, entry: Entry, root: dict[str, object]) -> None:
+        self.entry = entry
+        self.type_id, self.fmt = _TYPES[entry.ctype]
+        self._obj, self._key = _resolve(root, entry.address)
+
+    def get(self) -> float | int:
+        if isinstance(self._key, int):
+            return self._obj[self._key]  # type: ignore[index]
+        return getattr(self._obj, self._key)
+
+    def set(self, value: float | int) -> None:
+        if isinstance(self._key, int):
+            self._obj[self._key] = value  # type: ignore[index]
+        else:
+            setattr(self._obj, self._key, value)
+
+    def packed(self, fmt: str | None = None) -> bytes:
+        fmt = fmt or self.fmt
+        value = self.get()
+        if fmt in ("<f", "<e"):
+            return struct.pack(fmt, float(value))
+        bits = 8 * struct.calcsize(fmt)
+        value = int(value)
+        if fmt[1].isupper():
+            value &= (1 << bits) - 1
+        else:
+            value = max(-(1 << (bits - 1)), min((1 << (bits - 1)) - 1, value))
+        return struct.pack(fmt, value)
+
+
+class FakeApp:
+    """The app's logic (``safeyaw_app.c``) on the host core; see the module docstring.
+
+    Parameters
+    ----------
+    flight : ScriptedFlight, optional
+        The scripted pose and setpoint.
+    """
+
+    def __init__(self, flight: ScriptedFlight | None = None) -> None:
+        from safeyaw.core._ffi import ffi, lib
+
+        self._ffi, self._lib = ffi, lib
+        self.flight = ScriptedFlight() if flight is None else flight
+        ctl = _Namespace()
+        # keep the owning pointers: the [0] structs are what the PARAM addresses name
+        ctl.user_p = ffi.new("sy_controller_params_t *", lib.sy_controller_params_default())
+        ctl.active_p = ffi.new("sy_controller_params_t *", ctl.user_p[0])
+        ctl.user, ctl.active = ctl.user_p[0], ctl.active_p[0]
+        ctl.state = ffi.new("sy_controller_state_t *")
+        ctl.work = ffi.new("sy_controller_work_t *")
+        ctl.input = ffi.new("sy_controller_input_t *")
+        ctl.out = ffi.new("sy_controller_output_t *")
+        self.ctl = ctl
+        self.cfg = _Namespace()
+        self.cfg.telemetry_ms = 0
+        self.diag = _Diag()
+        self.firmware = _Namespace()
+        self.firmware.controller = 0  # stabilizer.controller: 0 = auto (PID) at boot
+        self.firmware.x_m = self.firmware.y_m = self.firmware.z_m = 0.0
+        self.firmware.yaw_deg = 0.0
+        self.tracks = ffi.new("sy_tracks_t *")
+        self.protocol = ffi.new("sy_protocol_state_t *")
+        self.telemetry = ffi.new("sy_msg_telemetry_t *")
+        lib.sy_tracks_init(
+            self.tracks, ffi.new("sy_tracks_params_t *", lib.sy_tracks_params_default())
+        )
+        lib.sy_protocol_state_init(self.protocol)
+        self._running = False
+        self._reply_seq = 0
+        self._timing_us: list[int] = []
+        self._timing_cycles: list[int] = []
+        self._timing_count = 0
+        self._reset_state(0.0)
+        self.roots = {
+            "g_ctl": ctl,
+            "g_cfg": self.cfg,
+            "g_diag": self.diag,
+            "firmware": self.firmware,
+        }
+
+    # ---- helpers ----
+
+    def _reset_state(self, yaw_rad: float) -> None:
+        self._lib.sy_controller_state_init(self.ctl.state, yaw_rad)
+
+    def _encode(self, msg: object) -> bytes | None:
+        buf = self._ffi.new("uint8_t[32]")
+        n = self._ffi.new("int *")
+        if self._lib.sy_protocol_encode(msg, buf, 30, n) != 0:
+            return None
+        return bytes(self._ffi.buffer(buf, n[0]))
+
+    # ---- app task ----
+
+    def receive(self, packet: bytes, now_s: float) -> list[bytes]:
+        """One app-channel packet (``appMain``'s loop body); returns the replies."""
+        ffi, lib = self._ffi, self._lib
+        ack = ffi.new("sy_message_t *")
+        buf = ffi.new("uint8_t[]", max(len(packet), 1))
+        ffi.memmove(buf, packet, len(packet))
+        status = lib.sy_protocol_handle(
+            self.protocol, buf, len(packet), self.tracks, now_s, self._reply_seq, ack
+        )
+        if status == lib.SY_ERR_PROTOCOL:
+            self.diag.rx_bad += 1
+        else:
+            self.diag.rx_ok += 1
+        replies = []
+        if ack.type == lib.SY_MSG_ACK:
+            data = self._encode(ack)
+            if data is not None:
+                replies.append(data)
+                self._reply_seq = (self._reply_seq + 1) & 0xFFFF
+        return replies
+
+    def telemetry_packet(self) -> bytes | None:
+        """The TELEMETRY packet of the latest step (``sendTelemetry``)."""
+        msg = self._ffi.new("sy_message_t *")
+        msg.type = self._lib.SY_MSG_TELEMETRY
+        msg.seq = self._reply_seq
+        msg.telemetry = self.telemetry[0]
+        data = self._encode(msg)
+        if data is not None:
+            self._reply_seq = (self._reply_seq + 1) & 0xFFFF
+        return data
+
+    def update_stats(self) -> None:
+        """p50 / p99 / max of the timing window (``windowStats``)."""
+        for ring, prefix in ((self._timing_us, "us"), (self._timing_cycles, "cyc")):
+            if not ring:
+                continue
+            s = sorted(ring)
+            n = len(s)
+            setattr(self.diag, f"{prefix}_p50", s[(n - 1) // 2])
+            setattr(self.diag, f"{prefix}_p99", s[((n - 1) * 99) // 100])
+            setattr(self.diag, f"{prefix}_max", s[-1])
+
+    # ---- stabilizer task ----
+
+    def controller_tick(self, now_s: float) -> None:
+        """One 500 Hz tick of ``controllerOutOfTree`` with the scripted pose."""
+        ffi, lib, ctl, diag = self._ffi, self._lib, self.ctl, self.diag
+        r, v = self.flight.pose(now_s)
+        fw = self.firmware
+        fw.x_m, fw.y_m, fw.z_m = r
+        fw.yaw_deg = math.degrees(self.flight.yaw_rad)
+        if int(fw.controller) != CONTROLLER_OOT:
+            self._running = False
+            return
+        diag.acc_z_m_s2 = G_M_S2  # hover: the body z specific force is 1 g
+        inp = ctl.input
+        inp.t_s = now_s
+        inp.r_m, inp.v_m_s = r, v
+        half = 0.5 * self.flight.yaw_rad
+        inp.q = [math.cos(half), 0.0, 0.0, math.sin(half)]
+        inp.w_rad_s = [0.0, 0.0, 0.0]
+        inp.r_d_m, inp.v_d_m_s, inp.a_d_m_s2 = r, v, [0.0, 0.0, 0.0]
+        inp.has_yaw_d = 0
+        t0 = time.perf_counter_ns()
+        obs = ffi.addressof(inp, "obstacles")
+        if lib.sy_tracks_predict(self.tracks, now_s, obs) < 0:
+            obs.count = 0
+        tel = self.telemetry
+        tel.time_us = int(now_s * 1e6) & 0xFFFFFFFF
+        tel.psi_d_rad, tel.gamma_max = diag.psi_d_rad, diag.gamma_max
+        tel.delta, tel.min_h_m_s2 = diag.delta, diag.min_h_m_s2
+        tel.qp_status, tel.track_count = diag.qp_status, diag.n_tracks
+        tel.compute_us = min(diag.us, 65535)
+        user, active, size = ctl.user_p, ctl.active_p, ffi.sizeof(ctl.user)
+        if ffi.buffer(user)[:] != ffi.buffer(active)[:]:
+            # changed knobs: try them, else step with the last good set and revert
+            s = lib.sy_controller_step(user, ctl.state, ctl.work, inp, ctl.out)
+            if s >= 0:
+                ffi.memmove(active, user, size)
+            else:
+                diag.param_rej += 1
+                ffi.memmove(user, active, size)
+                s = lib.sy_controller_step(active, ctl.state, ctl.work, inp, ctl.out)
+        else:
+            s = lib.sy_controller_step(active, ctl.state, ctl.work, inp, ctl.out)
+        us = (time.perf_counter_ns() - t0) // 1000
+        self._record_timing(int(us), 0)
+        diag.status = s
+        if s >= 0:
+            o = ctl.out
+            self._running = True
+            diag.psi_d_rad, diag.gamma_max = o.psi_d_rad, o.diag.gamma_max
+            diag.delta, diag.min_h_m_s2 = o.diag.delta, o.diag.min_h_m_s2
+            diag.cbf_relax, diag.qp_status = o.diag.cbf_relax, o.diag.qp_status
+            diag.qp_iterations, diag.n_tracks = o.diag.qp_iterations, o.diag.n_obstacles
+        else:
+            diag.step_err += 1
+
+    def _record_timing(self, us: int, cycles: int) -> None:
+        if len(self._timing_us) < TIMING_WINDOW:
+            self._timing_us.append(us)
+            self._timing_cycles.append(cycles)
+        else:
+            i = self._timing_count % TIMING_WINDOW
+            self._timing_us[i], self._timing_cycles[i] = us, cycles
+        self._timing_count += 1
+        self.diag.us, self.diag.cycles = us, cycles
+
+
+class _LogBlock:
+    def __init__(self) -> None:
+        self.items: list[tuple[_Var, str]] = []  # variable, fetch format
+        self.period_s = 0.0
+        self.next_s = math.inf
+
+
+class FakeCrazyflie:
+    """The UDP CRTP endpoint (see the module docstring); a context manager.
+
+    Parameters
+    ----------
+    port : int
+        UDP port on ``host``; 0 picks a free one (see :attr:`uri`).
+    with_app : bool
+        False: a Crazyflie without the safeyaw app (no ``sy*`` names, app channel
+        dropped).
+    flight : ScriptedFlight, optional
+    host : str
+    """
+
+    def __init__(
+        self,
+        port: int = 0,
+        with_app: bool = True,
+        flight: ScriptedFlight | None = None,
+        host: str = "127.0.0.1",
+    ) -> None:
+        self.with_app = with_app
+        self.app = FakeApp(flight)
+        roots = self.app.roots
+        params = (APP_PARAMS if with_app else ()) + FIRMWARE_PARAMS
+        logs = (APP_LOGS if with_app else ()) + FIRMWARE_LOGS
+        self._params = [_Var(e, roots) for e in params]
+        self._logs = [_Var(e, roots) for e in logs]
+        self._blocks: dict[int, _LogBlock] = {}
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._peer: tuple[str, int] | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = time.monotonic()
+        self.packets_in = 0
+        self.packets_out = 0
+
+    @property
+    def uri(self) -> str:
+        """``udp://host:port`` for cflib."""
+        host, port = self._sock.getsockname()
+        return f"udp://{host}:{port}"
+
+    def now_s(self) -> float:
+        """The fake's clock (``usecTimestamp``) [s] since start."""
+        return time.monotonic() - self._t0
+
+    # ---- lifetime ----
+
+    def start(self) -> FakeCrazyflie:
+        """Serve in a daemon thread."""
+        self._thread = threading.Thread(target=self._serve, name="FakeCrazyflie", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and close the socket."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self._sock.close()
+
+    def __enter__(self) -> FakeCrazyflie:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ---- the loop ----
+
+    def _serve(self) -> None:
+        dt_step = 1.0 / STEP_HZ
+        next_step = next_stats = next_tel = self.now_s()
+        while not self._stop.is_set():
+            now = self.now_s()
+            due = min([next_step, next_stats, next_tel] + [b.next_s for b in self._blocks.values()])
+            ready, _, _ = select.select([self._sock], [], [], max(0.0, min(due - now, 0.05)))
+            if ready:
+                try:
+                    data, peer = self._sock.recvfrom(64)
+                except OSError:
+                    continue
+                self._peer = peer
+                self.packets_in += 1
+                if data:
+                    self._handle(data[0], data[1:])
+            now = self.now_s()
+            if now >= next_step:
+                self.app.controller_tick(now)
+                next_step = max(next_step + dt_step, now - dt_step)
+            if now >= next_stats:
+                self.app.update_stats()
+                next_stats = now + STATS_PERIOD_S
+            period_ms = int(self.app.cfg.telemetry_ms)
+            if now >= next_tel:
+                if self.with_app and period_ms > 0:
+                    packet = self.app.telemetry_packet()
+                    if packet is not None:
+                        self._send(PORT_PLATFORM, APP_CHANNEL, packet)
+                next_tel = now + (period_ms / 1000.0 if period_ms > 0 else 0.05)
+            for ident, block in list(self._blocks.items()):
+                if now >= block.next_s:
+                    self._send_log(ident, block, now)
+                    block.next_s = max(block.next_s + block.period_s, now)
+
+    def _send(self, port: int, channel: int, payload: bytes) -> None:
+        if self._peer is None:
+            return
+        try:
+            self._sock.sendto(bytes([_header(port, channel)]) + payload, self._peer)
+            self.packets_out += 1
+        except OSError:
+            pass
+
+    def _handle(self, header: int, data: bytes) -> None:
+        port, channel = header >> 4, header & 0x03
+        if header == 0xFF:  # null packet (scan probe)
+            self._sock.sendto(b"\xff", self._peer)  # type: ignore[arg-type]
+        elif port == PORT_LINK:
+            if channel == 0:  # echo
+                self._send(PORT_LINK, 0, data)
+            elif channel == 1:  # source
+                self._send(PORT_LINK, 1, b"Bitcraze Crazyflie")
+        elif port == PORT_PLATFORM:
+            if channel == 1 and data[:1] == b"\x00":  # protocol version
+                self._send(PORT_PLATFORM, 1, bytes([0, CRTP_PROTOCOL_VERSION]))
+            elif channel == APP_CHANNEL and self.with_app:
+                for reply in self.app.receive(data, self.now_s()):
+                    self._send(PORT_PLATFORM, APP_CHANNEL, reply)
+        elif port == PORT_MEM:
+            if channel == 0 and data[:1] == b"\x01":  # number of memories
+                self._send(PORT_MEM, 0, bytes([1, 0]))
+        elif port == PORT_LOG:
+            self._handle_log(channel, data)
+        elif port == PORT_PARAM:
+            self._handle_param(channel, data)
+
+    # ---- TOC (shared by log and param) ----
+
+    def _toc(self, port: int, entries: list[_Var], data: bytes, log: bool) -> None:
+        if not data:
+            return
+        cmd = data[0]
+        if cmd == 3:  # info v2: count, crc, capacities
+            names = b"".join(
+                bytes([v.type_id]) + f"{v.entry.group}\0{v.entry.name}\0".encode() for v in entries
+            )
+            extra = bytes([LOG_MAX_BLOCKS, LOG_MAX_OPS]) if log else b""
+            self._send(
+                port, 0, bytes([3]) + struct.pack("<HI", len(entries), zlib.crc32(names)) + extra
+            )
+        elif cmd == 2 and len(data) >= 3:  # item v2
+            ident = data[1] | data[2] << 8
+            if ident < len(entries):
+                v = entries[ident]
+                name = f"{v.entry.group}\0{v.entry.name}\0".encode()
+                self._send(port, 0, bytes([2, data[1], data[2], v.type_id]) + name)
+
+    # ---- param ----
+
+    def _handle_param(self, channel: int, data: bytes) -> None:
+        if channel == 0:
+            self._toc(PORT_PARAM, self._params, data, log=False)
+            return
+        if channel not in (1, 2) or len(data) < 2:
+            return  # misc channel: not used by the tools
+        ident = data[0] | data[1] << 8
+        if ident >= len(self._params):
+            return
+        var = self._params[ident]
+        if channel == 2:  # write: the new value, then the value as stored (echo)
+            size = struct.calcsize(var.fmt)
+            if len(data) < 2 + size:
+                return
+            var.set(struct.unpack(var.fmt, data[2 : 2 + size])[0])
+            self._send(PORT_PARAM, 2, data[:2] + var.packed())
+        else:
+            self._send(PORT_PARAM, 1, data[:2] + b"\x00" + var.packed())
+
+    # ---- log ----
+
+    def _handle_log(self, channel: int, data: bytes) -> None:
+        if channel == 0:
+            self._toc(PORT_LOG, self._logs, data, log=True)
+            return
+        if channel != 1 or not data:
+            return
+        cmd = data[0]
+        ident = data[1] if len(data) > 1 else 0
+        err = 0
+        if cmd in (6, 7):  # create / append v2: (fetch byte, id u16)*
+            if cmd == 6 and ident in self._blocks:
+                err = 17  # EEXIST
+            elif cmd == 7 and ident not in self._blocks:
+                err = 2  # ENOENT
+            else:
+                block = self._blocks.setdefault(ident, _LogBlock())
+                items = []
+                body = data[2:]
+                for k in range(0, len(body) - 2, 3):
+                    fetch, var_id = body[k], body[k + 1] | body[k + 2] << 8
+                    if var_id >= len(self._logs) or (fetch & 0x0F) not in _LOG_FETCH:
+                        err = 2
+                        break
+                    items.append((self._logs[var_id], _LOG_FETCH[fetch & 0x0F]))
+                size = sum(struct.calcsize(f) for _, f in block.items + items)
+                if not err and size > 26:
+                    err = 7  # E2BIG
+                if err and cmd == 6:
+                    del self._blocks[ident]
+                elif not err:
+                    block.items.extend(items)
+        elif cmd == 3:  # start: period in 10 ms units
+            block = self._blocks.get(ident)
+            if block is None or len(data) < 3 or data[2] == 0:
+                err = 2
+            else:
+                block.period_s = data[2] / 100.0
+                block.next_s = self.now_s()
+        elif cmd == 4:  # stop
+            if ident in self._blocks:
+                self._blocks[ident].next_s = math.inf
+            else:
+                err = 2
+        elif cmd == 2:  # delete
+            err = 0 if self._blocks.pop(ident, None) is not None else 2
+        elif cmd == 5:  # reset
+            self._blocks.clear()
+            ident = 0
+        else:
+            err = 8  # ENOEXEC
+        self._send(PORT_LOG, 1, bytes([cmd, ident, err]))
+
+    def _send_log(self, ident: int, block: _LogBlock, now_s: float) -> None:
+        ms = int(now_s * 1000.0) & 0xFFFFFF
+        payload = bytes([ident, ms & 0xFF, (ms >> 8) & 0xFF, ms >> 16])
+        payload += b"".join(var.packed(fmt) for var, fmt in block.items)
+        self._send(PORT_LOG, 2, payload)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m safeyaw.cf.fake``: serve until interrupted."""
+    p = argparse.ArgumentParser(
+        prog="python -m safeyaw.cf.fake", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--port", type=int, default=19850, help="UDP port (default 19850)")
+    p.add_argument("--no-app", action="store_true", help="a Crazyflie without the safeyaw app")
+    p.add_argument("--hover", type=float, nargs=3, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"))
+    p.add_argument("--yaw-deg", type=float, default=0.0)
+    args = p.parse_args(argv)
+    flight = ScriptedFlight(tuple(args.hover), math.radians(args.yaw_deg))
+    with FakeCrazyflie(args.port, with_app=not args.no_app, flight=flight) as fake:
+        print(f"fake Crazyflie at {fake.uri} (app: {not args.no_app}); Ctrl-C to stop")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
