@@ -67,7 +67,7 @@ format: $(STAMP)
 	$(VENV)/bin/clang-format -i $$(git ls-files '*.c' '*.h')
 
 demo: $(STAMP)
-	$(VENV)/bin/safeyaw demo --out figures
+	$(VENV)/bin/safeyaw demo --out figures --flights 5
 
 bench: $(STAMP) m4
 	$(VENV)/bin/safeyaw bench

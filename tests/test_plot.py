@@ -159,3 +159,26 @@ def test_frame_ticks_sample_every_period():
     np.testing.assert_array_equal(frame_ticks(t, 10.0, 2.0), np.arange(6) * 100)
     with pytest.raises(ValueError, match="speed must be in"):
         frame_ticks(t, 10.0, 0.0)
+
+
+def test_demo_runs_the_quick_study(tmp_path, capsys):
+    """``safeyaw demo`` (what ``make demo`` runs), cut to 1 flight of 1 s per method and
+    profile: the perception figures, both tables, the McNemar table and the study figures."""
+    from safeyaw.cli import main
+
+    argv = ["demo", "--out", str(tmp_path), "--flights", "1", "--jobs", "1"]
+    assert main([*argv, "--duration", "1.0", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "psi_d: C core" in out and "McNemar" in out
+    assert "infinity: 1 flights per method" in out and "sine: 1 flights per method" in out
+    for name in (
+        "density.png",
+        "objective.png",
+        "density_behaviour.png",
+        "success_rates.png",
+        "trajectories-infinity.png",
+        "yaw_barrier-sine.png",
+        "mcnemar.txt",
+    ):
+        assert (tmp_path / name).stat().st_size > 0
+    assert len(list((tmp_path / "study").glob("montecarlo-*.json"))) == 2

@@ -1,15 +1,26 @@
-"""``safeyaw demo``: the perception example with figures like the paper's Fig. 1 and Fig. 4.
+"""``safeyaw demo``: the perception example and a quick Monte Carlo study, with figures.
 
-A UAV at the origin sees three obstacles with different CBF margins h (risk, eq. Peak) and
-times since they were last seen tau (confidence, eq. Dissipation). The demo computes the
-density Phi, the objective Gamma(psi) and the desired yaw psi_d with the C core, overlays
-the float64 reference, and writes PNG figures.
+Part 1, like the paper's Fig. 1 and Fig. 4: a UAV at the origin sees three obstacles with
+different CBF margins h (risk, eq. Peak) and times since they were last seen tau
+(confidence, eq. Dissipation). The demo computes the density Phi, the objective
+Gamma(psi) and the desired yaw psi_d with the C core, overlays the float64 reference,
+and writes PNG figures.
+
+Part 2, a small version of the paper's Section IV: ``--flights`` flights (default 5) per
+yaw method on both mission profiles, with the same seeded obstacle sets for every method
+(:func:`safeyaw.montecarlo.run_study`), the table of rates printed, the results written
+to ``<out>/study/`` and the study's figures and McNemar test (:mod:`safeyaw.plot`) to
+``<out>``. With five flights the intervals are wide: it shows the pipeline, not the
+result (``safeyaw montecarlo --flights 100`` is the study).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -152,7 +163,47 @@ def run(out: Path) -> dict[str, float]:
     }
 
 
+def quick_study(
+    out: Path, flights: int, jobs: int, duration_s: float | None = None, progress: bool = True
+) -> list[str]:
+    """Part 2 of the demo (module docstring); returns the printed text blocks."""
+    from safeyaw.montecarlo import format_table, results_document, run_study
+    from safeyaw.plot import format_mcnemar, plot_study
+    from safeyaw.sim.closed_loop import METHODS, FlightOptions
+    from safeyaw.sim.scenario import PROFILES, load_scenario
+
+    folder = out / "study"
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("montecarlo-*.json"):
+        old.unlink()  # runs of an earlier demo would merge with these
+    options = FlightOptions(duration_s=duration_s)
+    methods = list(METHODS)
+    blocks = []
+    for prof in PROFILES:
+        scenario = load_scenario(prof)
+        seed = scenario.study.seed
+        t0 = time.perf_counter()
+        records = run_study(scenario, methods, flights, seed, jobs, options, progress)
+        wall = time.perf_counter() - t0
+        doc = results_document(scenario, [], methods, flights, seed, jobs, options, records, wall)
+        path = folder / f"montecarlo-{prof}-all-s{seed}-n{flights}.json"
+        path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        title = f"{prof}: {flights} flights per method, seed {seed}, {wall:.1f} s on {jobs} job(s)"
+        blocks.append(format_table(doc["summary"], title))
+        print(blocks[-1], flush=True)
+    res = plot_study(folder, out)
+    blocks.append(format_mcnemar(res["mcnemar"]))
+    print(blocks[-1])
+    for note in res["notes"]:
+        print(f"note: {note}")
+    print(f"study results: {folder}/; figures: {', '.join(res['files'])} in {out}/")
+    return blocks
+
+
 def main(args: argparse.Namespace) -> int:
+    if args.flights < 0 or args.jobs < 1:
+        print("safeyaw demo: error: --flights must be >= 0 and --jobs >= 1")
+        return 2
     out = Path(args.out)
     result = run(out)
     pois, _, _ = demo_scene()
@@ -168,10 +219,22 @@ def main(args: argparse.Namespace) -> int:
         f"(reference {result['gamma_reference']:.5f})"
     )
     print(f"figures: {out}/density.png, objective.png, density_behaviour.png")
+    if args.flights:
+        quick_study(out, args.flights, args.jobs, args.duration, not args.no_progress)
     return 0
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser("demo", help="perception example with figures")
+    parser = subparsers.add_parser(
+        "demo", help="perception example and a quick Monte Carlo study, with figures"
+    )
     parser.add_argument("--out", default="figures", help="output folder (default: figures)")
+    parser.add_argument(
+        "--flights", type=int, default=5, help="study flights per method and profile (0: none)"
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+    )
+    parser.add_argument("--duration", type=float, help="fly only the first DURATION s (tests)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=main)
