@@ -130,6 +130,10 @@ def test_unknown_key_in_file_is_named(tmp_path):
         ("reference", "laps", 0, r"reference\.laps: must be in \[1, 100\]"),
         ("vehicle", "mass_kg", 2.0, r"vehicle\.mass_kg: must be in \(0\.01, 0\.1\]"),
         ("vehicle", "colour", "red", r"vehicle\.colour: unknown key"),
+        ("vehicle", "thrust_max_n", 0.05, r"vehicle\.thrust_max_n: must be > mass_kg g / 4"),
+        ("obstacles", "keepout_m", 40.0, r"obstacles\.keepout_m: must be < 2\.91 m"),
+        ("reference", "half_length_m", 3.0, r"reference: the path spans x \[-3, 3\] m.*arena"),
+        ("obstacles", "arena_y_m", [-0.5, 0.5], r"reference: .*arena_y_m = \[-0\.5, 0\.5\]"),
     ],
 )
 def test_bad_values_name_key_and_range(table, key, value, pattern):

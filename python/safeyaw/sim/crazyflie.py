@@ -192,6 +192,12 @@ class CrazyflieParams:
                 "vehicle.inertia_*_kg_m2 violate the rigid-body triangle inequality "
                 f"(each moment <= sum of the other two): {jx}, {jy}, {jz}"
             )
+        hover = self.mass_kg * GRAVITY_M_S2 / 4.0
+        if self.thrust_max_n <= hover:  # it could not even hover
+            raise ValueError(
+                f"vehicle.thrust_max_n must be > mass_kg g / 4 = {hover:.4g} N (hover), "
+                f"got {self.thrust_max_n!r}"
+            )
 
     @property
     def hover_thrust_per_motor_n(self) -> float:

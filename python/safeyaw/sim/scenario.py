@@ -586,6 +586,33 @@ class Scenario:
     vehicle: CrazyflieParams
     study: StudyConfig
 
+    def __post_init__(self) -> None:
+        # checks that tie two tables together (each table checked its own keys)
+        o = self.obstacles
+        lo = np.array([o.arena_x_m[0], o.arena_y_m[0]])
+        hi = np.array([o.arena_x_m[1], o.arena_y_m[1]])
+        t = np.linspace(0.0, self.reference.duration_s, 2001)
+        xy = self.reference.position(t)[:, :2]
+        if np.any(xy < lo - 1e-9) or np.any(xy > hi + 1e-9):
+            raise ScenarioError(
+                "reference",
+                f"the path spans x [{xy[:, 0].min():.3g}, {xy[:, 0].max():.3g}] m, y "
+                f"[{xy[:, 1].min():.3g}, {xy[:, 1].max():.3g}] m; it must stay inside the "
+                f"arena obstacles.arena_x_m = {list(o.arena_x_m)}, arena_y_m = "
+                f"{list(o.arena_y_m)} (the flight volume)",
+            )
+        # obstacle centres live in the arena shrunk by the radius; some of it must lie
+        # outside the start keep-out, or no obstacle set can be drawn
+        corners = np.array(np.meshgrid([lo[0], hi[0]], [lo[1], hi[1]])).reshape(2, -1).T
+        corners = np.clip(corners, lo + o.radius_m, hi - o.radius_m)
+        far = float(np.max(np.hypot(*(corners - xy[0]).T)))
+        if o.count and o.keepout_m >= far:
+            raise ScenarioError(
+                "obstacles.keepout_m",
+                f"must be < {far:.3g} m (the farthest obstacle centre in the arena from the "
+                f"start), got {o.keepout_m}",
+            )
+
     @property
     def duration_s(self) -> float:
         """Simulated flight time: the reference plus ``timing.hold_s`` (s)."""
