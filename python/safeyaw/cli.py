@@ -14,6 +14,7 @@ SUBCOMMAND_MODULES = [
     "safeyaw.montecarlo",
     "safeyaw.plot",
     "safeyaw.animate",
+    "safeyaw.cf.cli",
 ]
 
 
