@@ -94,7 +94,7 @@ from safeyaw.reference.controller import (
 )
 from safeyaw.sim.camera import disc_in_fov
 from safeyaw.sim.obstacles import ObstacleSet
-from safeyaw.sim.plant import STATE_SIZE, make_state, quat_from_yaw, step
+from safeyaw.sim.plant import list_stepper, make_state, quat_from_yaw
 from safeyaw.sim.scenario import Scenario, min_distance_no_avoidance
 
 __all__ = [
@@ -408,7 +408,7 @@ def fly(
     hover = veh.hover_thrust_per_motor_n
     s = make_state(rd_all[0], quaternion=quat_from_yaw(0.0), motor_forces_n=[hover] * 4)
     s_l = s.tolist()
-    dt_p = tim.physics_dt_s
+    advance = list_stepper(veh, tim.physics_dt_s, n_sub)
 
     pos_log = np.empty((n_ticks, 3))
     vel_log = np.empty((n_ticks, 3))
@@ -461,9 +461,7 @@ def fly(
         st_log.append(status)
         ntr_log.append(n_tr)
         if k + 1 < n_ticks:
-            s_l = step(s_l, motors, dt_p, veh, n_sub).tolist()
-            if len(s_l) != STATE_SIZE:  # pragma: no cover - plant contract
-                raise RuntimeError("plant state size changed")
+            s_l = advance(s_l, motors)
 
     # keep the ticks that have a control output (all of them unless the flight crashed)
     n_done = len(mu_log)
@@ -481,7 +479,7 @@ def fly(
             "r_m": pos_log,
             "r_d_m": rd_all,
             "v_m_s": vel_log,
-            "yaw_rad": np.array([_yaw_q(q) for q in q_log]),
+            "yaw_rad": _yaw_array(q_log),
             "psi_d_rad": np.array(psi_log),
             "mu_m_s2": mu_arr,
             "qp_status": np.array(qp_log),
@@ -518,9 +516,10 @@ def _yaw(s) -> float:
     return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
 
-def _yaw_q(q) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+def _yaw_array(q: np.ndarray) -> np.ndarray:
+    """Yaw of body x projected on the plane, for (T, 4) quaternions [w, x, y, z]."""
+    w, x, y, z = np.asarray(q).T
+    return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _share(mask: np.ndarray, where: np.ndarray | None = None) -> float | None:
@@ -577,7 +576,7 @@ def _metrics(
     h = curv - np.einsum("tnk,tk->tn", u, mu) + k1 * uw + k0 * (dist - rb)
     # visibility of every obstacle at every tick (the camera's rule, truth)
     cam = scenario.camera
-    yaw = np.array([_yaw_q(qq) for qq in q])
+    yaw = _yaw_array(q)
     rel = d[..., :2].reshape(-1, 2)
     vis = disc_in_fov(
         rel, obstacles.radius_m, np.repeat(yaw, n), cam.half_fov_rad, cam.range_m

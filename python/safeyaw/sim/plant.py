@@ -57,6 +57,7 @@ __all__ = [
     "VEL",
     "Plant",
     "angular_momentum_world",
+    "list_stepper",
     "make_state",
     "quat_from_yaw",
     "quat_multiply",
@@ -332,14 +333,41 @@ def _make_float_stepper(c: _Constants):
         # k = (dv, dq, dw); dp = v of the stage.
         k1 = deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, *w0)
         v2 = (vx + hh * k1[0], vy + hh * k1[1], vz + hh * k1[2])
-        k2 = deriv(*v2, qw + hh * k1[3], qx + hh * k1[4], qy + hh * k1[5], qz + hh * k1[6],
-                   wx + hh * k1[7], wy + hh * k1[8], wz + hh * k1[9], *wh)  # fmt: skip
+        k2 = deriv(
+            *v2,
+            qw + hh * k1[3],
+            qx + hh * k1[4],
+            qy + hh * k1[5],
+            qz + hh * k1[6],
+            wx + hh * k1[7],
+            wy + hh * k1[8],
+            wz + hh * k1[9],
+            *wh,
+        )
         v3 = (vx + hh * k2[0], vy + hh * k2[1], vz + hh * k2[2])
-        k3 = deriv(*v3, qw + hh * k2[3], qx + hh * k2[4], qy + hh * k2[5], qz + hh * k2[6],
-                   wx + hh * k2[7], wy + hh * k2[8], wz + hh * k2[9], *wh)  # fmt: skip
+        k3 = deriv(
+            *v3,
+            qw + hh * k2[3],
+            qx + hh * k2[4],
+            qy + hh * k2[5],
+            qz + hh * k2[6],
+            wx + hh * k2[7],
+            wy + hh * k2[8],
+            wz + hh * k2[9],
+            *wh,
+        )
         v4 = (vx + h * k3[0], vy + h * k3[1], vz + h * k3[2])
-        k4 = deriv(*v4, qw + h * k3[3], qx + h * k3[4], qy + h * k3[5], qz + h * k3[6],
-                   wx + h * k3[7], wy + h * k3[8], wz + h * k3[9], *wf)  # fmt: skip
+        k4 = deriv(
+            *v4,
+            qw + h * k3[3],
+            qx + h * k3[4],
+            qy + h * k3[5],
+            qz + h * k3[6],
+            wx + h * k3[7],
+            wy + h * k3[8],
+            wz + h * k3[9],
+            *wf,
+        )
         out = [
             px + h6 * (vx + 2.0 * (v2[0] + v3[0]) + v4[0]),
             py + h6 * (vy + 2.0 * (v2[1] + v3[1]) + v4[1]),
@@ -415,24 +443,46 @@ def step(
     ValueError
         If a motor command is NaN or infinite, or ``dt_s`` is out of range.
     """
-    one, c = _float_stepper(params, dt_s)
     s = state.tolist() if isinstance(state, np.ndarray) else [float(x) for x in state]
     cmd = motor_cmd_n.tolist() if isinstance(motor_cmd_n, np.ndarray) else list(motor_cmd_n)
     if len(s) != STATE_SIZE or len(cmd) != 4:
         raise ValueError(f"state must have {STATE_SIZE} entries and motor_cmd_n 4")
-    if not math.isfinite(cmd[0] + cmd[1] + cmd[2] + cmd[3]):
-        raise ValueError(f"motor_cmd_n must be finite, got {cmd!r}")
-    tmax = c.tmax
-    cmd = [0.0 if x < 0.0 else (tmax if x > tmax else float(x)) for x in cmd]
+    return np.array(list_stepper(params, dt_s, n_steps)(s, cmd))
+
+
+def list_stepper(
+    params: CrazyflieParams = CRAZYFLIE_21, dt_s: float = DEFAULT_DT_S, n_steps: int = 1
+):
+    """The arithmetic of :func:`step` as a function on lists, for simulation loops.
+
+    Returns ``advance(state, motor_cmd_n) -> state``: ``state`` a list of
+    :data:`STATE_SIZE` floats, ``motor_cmd_n`` 4 floats [N] (clipped to [0,
+    ``params.thrust_max_n``]), the new state a new list after ``n_steps`` steps of
+    ``dt_s``. No NumPy conversions: a closed loop that keeps its state as a list saves
+    them on every control period. Raises ``ValueError`` for a non-finite command.
+    """
+    one, c = _float_stepper(params, dt_s)
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
-    y = s[:13]
-    f1, f2, f3, f4 = s[13:]
-    c1, c2, c3, c4 = cmd
-    for _ in range(n_steps):
-        y, f1, f2, f3, f4 = one(y, f1, f2, f3, f4, c1, c2, c3, c4)
-    y += (f1, f2, f3, f4)
-    return np.array(y)
+    tmax = c.tmax
+    steps = range(n_steps)
+
+    def advance(state: list, motor_cmd_n) -> list:
+        c1, c2, c3, c4 = motor_cmd_n
+        if not math.isfinite(c1 + c2 + c3 + c4):
+            raise ValueError(f"motor_cmd_n must be finite, got {list(motor_cmd_n)!r}")
+        c1 = 0.0 if c1 < 0.0 else (tmax if c1 > tmax else float(c1))
+        c2 = 0.0 if c2 < 0.0 else (tmax if c2 > tmax else float(c2))
+        c3 = 0.0 if c3 < 0.0 else (tmax if c3 > tmax else float(c3))
+        c4 = 0.0 if c4 < 0.0 else (tmax if c4 > tmax else float(c4))
+        y = state[:13]
+        f1, f2, f3, f4 = state[13:]
+        for _ in steps:
+            y, f1, f2, f3, f4 = one(y, f1, f2, f3, f4, c1, c2, c3, c4)
+        y += (f1, f2, f3, f4)
+        return y
+
+    return advance
 
 
 def step_batch(
