@@ -104,6 +104,7 @@ def test_controller_params_follow_the_scenario():
         (["camera.half_fov_deg=-1"], "camera.half_fov_deg"),
         (["timing.control_dt_s=0.0015"], "timing.control_dt_s"),
         (["obstacles.colour=1"], "obstacles.colour"),
+        (["tracks.timeout_s=0"], "tracks.timeout_s"),
     ],
 )
 def test_scenario_errors_name_the_key(overrides, key):
@@ -116,7 +117,6 @@ def test_scenario_errors_name_the_key(overrides, key):
     [
         (lambda: FlightOptions(backend="gpu"), "backend"),
         (lambda: FlightOptions(duration_s=0.0), "duration_s"),
-        (lambda: FlightOptions(tracks_timeout_s=-1.0), "tracks_timeout_s"),
         (lambda: controller_params(load_scenario("sine"), "random"), "method"),
     ],
 )

@@ -464,9 +464,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=["core", "reference"], default="core")
     p.add_argument("--duration", type=float, help="fly only the first DURATION s of each flight")
     p.add_argument(
-        "--tracks-timeout", type=float, default=1.0, help="track expiry [s] (default: 1, as in C)"
-    )
-    p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
         help="run the flights on a Dask scheduler (tcp://host:8786; needs safeyaw[dask])",
@@ -480,9 +477,7 @@ def _main(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario or args.profile)
         scenario = apply_overrides(scenario, args.overrides)
-        options = FlightOptions(
-            backend=args.backend, duration_s=args.duration, tracks_timeout_s=args.tracks_timeout
-        )
+        options = FlightOptions(backend=args.backend, duration_s=args.duration)
     except (ScenarioError, ValueError) as exc:
         print(f"safeyaw montecarlo: error: {exc}", file=sys.stderr)
         return 2

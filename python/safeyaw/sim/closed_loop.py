@@ -48,7 +48,7 @@ Metrics (:class:`FlightMetrics`), all from the truth, sampled at every control t
   centre distance < ``FlightOptions.encounter_m`` (default R + 0.5 m). Its lead time is
   onset time minus the birth time of the obstacle's track live at the onset (a track is
   born at a detection that follows no detection of that obstacle within the tracks'
-  ``timeout_s``, the C table's expiry rule). Without a live track at the onset the lead
+  ``tracks.timeout_s``, the C table's expiry rule). Without a live track at the onset the lead
   time is minus the delay to the first detection inside the encounter, or None if the
   obstacle was never detected during it. Per flight: ``encounters``,
   ``encounters_tracked_at_onset``, ``encounters_never_detected``, ``lead_time_min_s``,
@@ -131,8 +131,6 @@ class FlightOptions:
     duration_s : float or None, s
         Simulate only the first ``duration_s`` of the flight (tests, quick looks);
         None: the scenario's whole duration.
-    tracks_timeout_s : float, s
-        Expiry of unseen tracks (``TracksParams.timeout_s``); default: the C default 1 s.
     encounter_m : float or None, m
         Encounter distance of the lead-time metric; None: R + 0.5 m.
     attitude_gains : (k_q, k_w) or None
@@ -143,7 +141,6 @@ class FlightOptions:
 
     backend: str = "core"
     duration_s: float | None = None
-    tracks_timeout_s: float = 1.0
     encounter_m: float | None = None
     attitude_gains: tuple[float, float] | None = None
     record: bool = False
@@ -155,8 +152,6 @@ class FlightOptions:
             math.isfinite(self.duration_s) and self.duration_s > 0
         ):
             raise ValueError(f"duration_s must be > 0 s or None, got {self.duration_s!r}")
-        if not 0.0 < self.tracks_timeout_s <= 1e4:
-            raise ValueError(f"tracks_timeout_s must be in (0, 1e4] s, got {self.tracks_timeout_s}")
         if self.encounter_m is not None and not self.encounter_m > 0:
             raise ValueError(f"encounter_m must be > 0 m or None, got {self.encounter_m!r}")
 
@@ -402,7 +397,7 @@ def fly(
     if noisy and noise_rng is None:
         raise ValueError("camera noise is on: pass noise_rng")
 
-    tracks = Tracks(TracksParams(timeout_s=options.tracks_timeout_s))
+    tracks = Tracks(TracksParams(timeout_s=scenario.tracks.timeout_s))
     stepper = (_CoreStepper if options.backend == "core" else _ReferenceStepper)(params, tracks)
     veh = scenario.vehicle
     hover = veh.hover_thrust_per_motor_n
@@ -587,7 +582,7 @@ def _metrics(
     in_range = dist[rows, risky] + obstacles.radius_m <= cam.range_m
     # encounters and lead times
     enc_m = rb + 0.5 if options.encounter_m is None else options.encounter_m
-    timeout = options.tracks_timeout_s
+    timeout = scenario.tracks.timeout_s
     det_times: dict[int, list[float]] = {}
     for td, i in detections:
         det_times.setdefault(i, []).append(td)

@@ -1,7 +1,7 @@
 """Scenario files: mission profiles of the paper's Section IV as validated, frozen data.
 
 A scenario is a TOML file (``safeyaw/scenarios/infinity.toml``, ``sine.toml``) with the
-tables ``[reference]``, ``[obstacles]``, ``[camera]``, ``[safety]``, ``[timing]``,
+tables ``[reference]``, ``[obstacles]``, ``[camera]``, ``[tracks]``, ``[safety]``, ``[timing]``,
 ``[study]`` and an optional ``[vehicle]`` of overrides of
 :class:`~safeyaw.sim.crazyflie.CrazyflieParams`. Every key maps to a field of a frozen
 dataclass below with the same name (units in the name); unknown keys and bad values
@@ -66,6 +66,7 @@ __all__ = [
     "SineReference",
     "StudyConfig",
     "TimingConfig",
+    "TracksConfig",
     "apply_overrides",
     "flight_outcome",
     "load_scenario",
@@ -480,6 +481,32 @@ class CameraConfig(_Section):
 
 
 @dataclass(frozen=True)
+class TracksConfig(_Section):
+    """The controller's obstacle tracks (``safeyaw.core.tracks``, C ``tracks.h``).
+
+    Parameters
+    ----------
+    timeout_s : float, s
+        Unseen tracks older than this are dropped, in (0, 1e4] (the C range).
+
+    The timeout follows from the camera and the obstacles (it is not tuned on results):
+    an obstacle moving at ``obstacles.speed_m_s`` v crosses the camera range rho in
+    rho / v (1.5 m / 0.5 m/s = 3 s in both profiles). A track older than that, last seen
+    at the edge of the range, may have left the range it was seen in, and by then eq.
+    ``Dissipation`` has widened its density peak to 1/sqrt(beta) = rho, at
+    tau = ln(beta_obs rho^2) / lambda = ln(10 x 1.5^2) / 1 = 3.1 s with the controller's
+    defaults, so it no longer localises the obstacle. Shorter timeouts forget obstacles
+    that are still a threat: the first study with the C default of 1 s dropped tracks
+    of obstacles that went on to hit the UAV.
+    """
+
+    timeout_s: float = 3.0
+
+    _SECTION: ClassVar[str] = "tracks"
+    _SPEC: ClassVar[dict[str, tuple]] = {"timeout_s": ("num", 0.0, 1e4, OPEN_LO)}
+
+
+@dataclass(frozen=True)
 class SafetyConfig(_Section):
     """Safety margins (the barrier radius rule is in the module docstring).
 
@@ -562,6 +589,7 @@ class StudyConfig(_Section):
 _SECTIONS = {
     "obstacles": ObstacleConfig,
     "camera": CameraConfig,
+    "tracks": TracksConfig,
     "safety": SafetyConfig,
     "timing": TimingConfig,
     "study": StudyConfig,
@@ -581,6 +609,7 @@ class Scenario:
     reference: InfinityReference | SineReference
     obstacles: ObstacleConfig
     camera: CameraConfig
+    tracks: TracksConfig
     safety: SafetyConfig
     timing: TimingConfig
     vehicle: CrazyflieParams
