@@ -239,8 +239,10 @@ def run(repeats: int = 2000, seed: int = 7) -> str:
     are noisy: compare ratios measured in one run.
     """
     lines = [
-        f"QP host benchmark: {repeats} scenario problems per N, float32 C core vs DAQP "
-        f"(float64, its solve_time)",
+        f"== host: sy_qp_solve ns per solve (float32 C, one batch call) vs DAQP's own "
+        f"solve_time (float64), {repeats} scenario problems per N, same run",
+        "   all: every problem (C runs its fallback on the infeasible ones, DAQP only "
+        "flags them); feas: the feasible ones",
         f"{'N':>3} {'infeas':>6} {'C ns all':>9} {'DAQP ns all':>11} {'ratio':>6} "
         f"{'C ns feas':>10} {'DAQP ns feas':>12} {'ratio':>6} {'DAQP+setup feas':>15} "
         f"{'ratio':>6} {'C iters mean/max':>17}",

@@ -72,15 +72,16 @@ def main_m4(args: argparse.Namespace) -> int:
         )
     if not args.no_qp:
         try:
-            from safeyaw.bench.qp import M4QP, format_qp_table, run_qp_table
+            from safeyaw.bench.qp import M4QP, format_qp_table, run_qp_table, run_qp_worst
 
             qp = M4QP(bench.emu)
         except ImportError as exc:
             print(f"\n(QP table skipped: {exc})")
         else:
             qp_rows = run_qp_table(qp, problems=args.qp_problems, seed=args.seed)
+            worst = run_qp_worst(qp, problems=3 * args.qp_problems, seed=args.seed)
             print()
-            print(format_qp_table(qp_rows))
+            print(format_qp_table(qp_rows, worst))
             print(_step_budget(rows, qp_rows))
     if not args.no_controller:
         try:
@@ -142,6 +143,14 @@ def main_host(args: argparse.Namespace) -> int:
     from safeyaw.bench.host import format_host, run_host
 
     print(format_host(run_host(budget_s=args.budget)))
+    if args.qp_repeats > 0:
+        from safeyaw.bench_qp import run as run_qp_host
+
+        print()
+        try:
+            print(run_qp_host(repeats=args.qp_repeats))
+        except ImportError as exc:  # daqp is a test-only dependency
+            print(f"(QP host table skipped: {exc})")
     return 0
 
 
@@ -191,6 +200,12 @@ def _m4_options(p: argparse.ArgumentParser) -> None:
 
 
 def _host_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--qp-repeats",
+        type=int,
+        default=2000,
+        help="QP problems per N in the host QP-vs-DAQP table, 0 to skip (default 2000)",
+    )
     p.add_argument(
         "--budget", type=float, default=0.3, help="seconds per host timing (default 0.3)"
     )

@@ -15,7 +15,9 @@ import numpy as np
 from safeyaw.bench.m4 import M4Emulator, RunResult
 from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, read_abi
 
-NS = (1, 2, 5, 10, 20)
+NS = (2, 10, 20, 30)
+#: Issue 3 section 4: emulated cycles per solve, N -> target.
+TARGET_CYCLES = {2: 2_000, 20: 8_000}
 
 
 class M4QP:
@@ -96,7 +98,36 @@ def run_qp_table(bench: M4QP, ns=NS, problems: int = 20, seed: int = 7) -> list[
     return rows
 
 
-def format_qp_table(rows: list[QPRow]) -> str:
+@dataclass(frozen=True)
+class QPWorst:
+    problems: int
+    infeasible: int
+    cycles_mean: float
+    cycles_max: int
+    n_at_max: int
+    status_at_max: int
+    iterations_at_max: int
+
+
+def run_qp_worst(bench: M4QP, problems: int = 60, seed: int = 7) -> QPWorst:
+    """The worst case over a scenario set: ``problems`` scenario-family problems with N
+    drawn uniformly from 1..32 (its own seed, so not the per-N table's problems)."""
+    from safeyaw.bench_qp import make_problems
+
+    probs = make_problems("scenario", problems, seed=seed + 999)
+    cyc, worst, infeasible = [], None, 0
+    for rec in probs:
+        status, out, res = bench.run(rec)
+        if status < 0:
+            raise RuntimeError(f"sy_qp_solve returned {status} (N={int(rec['n_cbf'])})")
+        infeasible += int(status == 1)
+        cyc.append(res.cycles)
+        if worst is None or res.cycles > worst[0]:
+            worst = (res.cycles, int(rec["n_cbf"]), status, int(out["iterations"]))
+    return QPWorst(problems, infeasible, float(np.mean(cyc)), *worst)
+
+
+def format_qp_table(rows: list[QPRow], worst: QPWorst | None = None) -> str:
     lines = [
         "== sy_qp_solve (CLF-CBF-QP) on the emulated Cortex-M4F, same model; scenario problems "
         "(safeyaw.bench_qp)",
@@ -110,4 +141,21 @@ def format_qp_table(rows: list[QPRow]) -> str:
             f"{r.cycles_max:9,d} {r.us_mean:7.1f} {r.us_max:7.1f} "
             f"{100 * r.cycles_max / CLOCK_HZ / BUDGET_S:8.1f}% {r.cycles_wait_mean:9,.0f}"
         )
+    if worst is not None:
+        lines.append(
+            f"  worst case over {worst.problems} scenario problems with N in 1..32 "
+            f"({worst.infeasible} infeasible): {worst.cycles_max:,d} cycles "
+            f"({worst.cycles_max / CLOCK_HZ * 1e6:.1f} us; N={worst.n_at_max}, "
+            f"status {worst.status_at_max}, {worst.iterations_at_max} iterations), "
+            f"mean {worst.cycles_mean:,.0f}"
+        )
+    by_n = {r.n: r for r in rows}
+    for n, target in TARGET_CYCLES.items():
+        r = by_n.get(n)
+        if r is not None:
+            lines.append(
+                f"  target (issue 3: N={n} <= {target:,d} cycles): mean {r.cycles_mean:,.0f} "
+                f"{'MET' if r.cycles_mean <= target else 'NOT MET'}, worst {r.cycles_max:,d} "
+                f"{'met' if r.cycles_max <= target else 'not met'}"
+            )
     return "\n".join(lines)
