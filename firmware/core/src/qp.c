@@ -123,6 +123,26 @@ static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t 
     return SY_OK;
 }
 
+/* The checks of qp_validate on everything but the CBF rows, without early
+ * exits: 1 if they pass (then qp_validate passes iff the rows do). */
+static int qp_scalars_ok(const sy_qp_problem_t *p, const sy_qp_settings_t *settings)
+{
+    float hmin = p->h_diag[0], hmax = p->h_diag[0];
+    int j, ok = p->n_cbf >= 0 && p->n_cbf <= SY_MAX_OBSTACLES && settings->max_iter >= 1 &&
+                settings->max_iter <= SY_QP_MAX_ITER_CAP;
+    ok &= qp_within(p->a_clf, 3, SY_QP_MAX_ABS) & (fabsf(p->b_clf) <= SY_QP_MAX_ABS) &
+          qp_within(p->mu_d, 3, SY_QP_MAX_ABS) & qp_within(p->mu_min, 3, SY_QP_MAX_ABS) &
+          qp_within(p->mu_max, 3, SY_QP_MAX_ABS);
+    ok &= p->xi >= SY_QP_WEIGHT_MIN && p->xi <= SY_QP_WEIGHT_MAX;
+    for (j = 0; j < 3; j++) {
+        ok &= p->h_diag[j] >= SY_QP_WEIGHT_MIN && p->h_diag[j] <= SY_QP_WEIGHT_MAX;
+        ok &= p->mu_min[j] <= p->mu_max[j];
+        hmin = p->h_diag[j] < hmin ? p->h_diag[j] : hmin;
+        hmax = p->h_diag[j] > hmax ? p->h_diag[j] : hmax;
+    }
+    return ok && hmax <= SY_QP_H_RATIO_MAX * hmin;
+}
+
 QP_INLINE float qp_dot4(const float *a, const float *b)
 {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
@@ -133,68 +153,81 @@ QP_INLINE float qp_clamp(float x, float lo, float hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
-/* Row i of the LDP from the constraint g . x <= gb of the current phase:
- * m_i = (g .* xs)/s_i, d_i = (gb - g . x0)/s_i with s_i = |g .* xs|. */
-static void qp_set_row(sy_qp_work_t *w, int i, const float *g, float gb)
+/* Fixed row j (0 CLF, 1-3 upper box, 4-6 lower box, 7 delta) of the LDP from
+ * g . x <= gb: m = (g .* xs)/s, d = (gb - g . x0)/s with s = |g .* xs|;
+ * s = 0 marks the row unused (g = 0). */
+static void qp_set_fix(sy_qp_work_t *w, int n, int j, const float *g, float gb)
 {
-    /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits);
-     * a non-null CBF row has |v| >= 1e-12, so |v|^2 cannot underflow. */
+    /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
     float v[4];
     float ss = 0.0f;
     float inv;
-    int j;
-    for (j = 0; j < 4; j++) {
-        v[j] = g[j] * w->xs[j];
-        ss += v[j] * v[j];
+    int k;
+    for (k = 0; k < 4; k++) {
+        v[k] = g[k] * w->xs[k];
+        ss += v[k] * v[k];
     }
     if (!(ss > 0.0f)) {
-        w->s[i] = 0.0f;
-        w->d[i] = 0.0f;
-        for (j = 0; j < 4; j++) {
-            w->m[i][j] = 0.0f;
+        w->sfix[j] = 0.0f;
+        w->d[n + j] = 0.0f;
+        for (k = 0; k < 4; k++) {
+            w->mfix[j][k] = 0.0f;
         }
         return;
     }
-    w->s[i] = sqrtf(ss);
-    inv = 1.0f / w->s[i];
-    for (j = 0; j < 4; j++) {
-        w->m[i][j] = v[j] * inv;
+    w->sfix[j] = sqrtf(ss);
+    inv = 1.0f / w->sfix[j];
+    for (k = 0; k < 4; k++) {
+        w->mfix[j][k] = v[k] * inv;
     }
-    w->d[i] = (gb - qp_dot4(g, w->x0)) * inv;
+    w->d[n + j] = (gb - qp_dot4(g, w->x0)) * inv;
 }
 
-static void qp_unused_row(sy_qp_work_t *w, int i)
+/* The fixed rows of a phase: the CLF row and delta >= 0 (only with clf), the box. */
+static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
 {
     static const float zero[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    qp_set_row(w, i, zero, 0.0f);
-}
-
-/* Box rows (shared by both phases). */
-static void qp_set_box(sy_qp_work_t *w, const sy_qp_problem_t *p)
-{
-    int n = p->n_cbf;
+    const int n = p->n_cbf;
     int j, k;
+    if (clf) {
+        float g[4];
+        g[0] = p->a_clf[0];
+        g[1] = p->a_clf[1];
+        g[2] = p->a_clf[2];
+        g[3] = -1.0f;
+        qp_set_fix(w, n, ROW_CLF(0), g, p->b_clf);
+    } else {
+        qp_set_fix(w, n, ROW_CLF(0), zero, 0.0f);
+    }
     /* Unit rows +-e_j: m = +-e_j, s = xs_j, d = (+-bound -+ x0_j) / xs_j. */
     for (j = 0; j < 3; j++) {
-        int up = ROW_UPPER(n, j), lo = ROW_LOWER(n, j);
-        float inv = 1.0f / w->xs[j];
+        const int up = ROW_UPPER(0, j), lo = ROW_LOWER(0, j);
+        const float inv = 1.0f / w->xs[j];
         for (k = 0; k < 4; k++) {
-            w->m[up][k] = 0.0f;
-            w->m[lo][k] = 0.0f;
+            w->mfix[up][k] = 0.0f;
+            w->mfix[lo][k] = 0.0f;
         }
-        w->m[up][j] = 1.0f;
-        w->m[lo][j] = -1.0f;
-        w->s[up] = w->xs[j];
-        w->s[lo] = w->xs[j];
-        w->d[up] = (p->mu_max[j] - w->x0[j]) * inv;
-        w->d[lo] = (w->x0[j] - p->mu_min[j]) * inv;
+        w->mfix[up][j] = 1.0f;
+        w->mfix[lo][j] = -1.0f;
+        w->sfix[up] = w->xs[j];
+        w->sfix[lo] = w->xs[j];
+        w->d[n + up] = (p->mu_max[j] - w->x0[j]) * inv;
+        w->d[n + lo] = (w->x0[j] - p->mu_min[j]) * inv;
     }
+    /* delta >= 0: m = -e_4, s = xs_4, d = x0_4 / xs_4 = 0. */
+    for (k = 0; k < 4; k++) {
+        w->mfix[ROW_DELTA(0)][k] = 0.0f;
+    }
+    w->mfix[ROW_DELTA(0)][3] = clf ? -1.0f : 0.0f;
+    w->sfix[ROW_DELTA(0)] = clf ? w->xs[3] : 0.0f;
+    w->d[n + ROW_DELTA(0)] = 0.0f;
 }
 
 /* The original problem with every non-null CBF row relaxed by |A_k| relax. */
 static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax)
 {
-    int n = p->n_cbf;
+    const float sh0 = sqrtf(p->h_diag[0]);
+    const int iso = p->h_diag[1] == p->h_diag[0] && p->h_diag[2] == p->h_diag[0];
     int k, j;
     for (j = 0; j < 3; j++) {
         w->x0[j] = p->mu_d[j];
@@ -202,41 +235,32 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
     }
     w->x0[3] = 0.0f;
     w->xs[3] = 1.0f / sqrtf(p->xi);
-    w->n_rows = n + 8;
-    for (k = 0; k < n; k++) {
-        if (w->row_norm[k] > 0.0f) {
-            float g[4];
-            g[0] = p->a_cbf[k][0];
-            g[1] = p->a_cbf[k][1];
-            g[2] = p->a_cbf[k][2];
-            g[3] = 0.0f;
-            qp_set_row(w, k, g, p->b_cbf[k] + w->row_norm[k] * relax);
-        } else {
-            qp_unused_row(w, k);
+    w->m3 = 0.0f;
+    for (k = 0; k < p->n_cbf; k++) {
+        float rs;
+        if (!(w->norm[k] > 0.0f)) {
+            w->rs[k] = 0.0f;
+            w->d[k] = FLT_MAX;
+            continue;
         }
+        if (iso) { /* |A_k .* xs| = |A_k| / sqrt(h_0): no second square root */
+            rs = sh0 / w->norm[k];
+        } else {
+            const float *a = p->a_cbf[k];
+            const float v0 = a[0] * w->xs[0], v1 = a[1] * w->xs[1], v2 = a[2] * w->xs[2];
+            rs = 1.0f / sqrtf(v0 * v0 + v1 * v1 + v2 * v2);
+        }
+        w->rs[k] = rs;
+        w->d[k] = (w->slack[k] + w->norm[k] * relax) * rs;
     }
-    {
-        float g[4];
-        g[0] = p->a_clf[0];
-        g[1] = p->a_clf[1];
-        g[2] = p->a_clf[2];
-        g[3] = -1.0f;
-        qp_set_row(w, ROW_CLF(n), g, p->b_clf);
-    }
-    qp_set_box(w, p);
-    /* delta >= 0: m = -e_4, s = xs_4, d = x0_4 / xs_4 = 0. */
-    w->m[ROW_DELTA(n)][0] = 0.0f;
-    w->m[ROW_DELTA(n)][1] = 0.0f;
-    w->m[ROW_DELTA(n)][2] = 0.0f;
-    w->m[ROW_DELTA(n)][3] = -1.0f;
-    w->s[ROW_DELTA(n)] = w->xs[3];
-    w->d[ROW_DELTA(n)] = 0.0f;
+    qp_set_fixed(w, p, 1);
 }
 
-/* Phase 1: min 1/2 |mu - mu_d|^2 + 1/2 (t + lift)^2 s.t. n_k mu - t <= c_k, box. */
+/* Phase 1: min 1/2 |mu - mu_d|^2 + 1/2 (t + lift)^2 s.t. A_k mu - |A_k| t <= b_k
+ * (n_k mu - t <= c_k), box. */
 static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lift)
 {
-    int n = p->n_cbf;
+    const float half = sqrtf(0.5f); /* |(n_k, -1)| = sqrt(2) */
     int k, j;
     for (j = 0; j < 3; j++) {
         w->x0[j] = p->mu_d[j];
@@ -244,26 +268,45 @@ static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lif
     }
     w->x0[3] = -lift;
     w->xs[3] = 1.0f;
-    w->n_rows = n + 8;
-    for (k = 0; k < n; k++) {
-        float nk = w->row_norm[k];
-        if (nk > 0.0f) {
-            float g[4];
-            g[0] = p->a_cbf[k][0] / nk;
-            g[1] = p->a_cbf[k][1] / nk;
-            g[2] = p->a_cbf[k][2] / nk;
-            g[3] = -1.0f;
-            qp_set_row(w, k, g, p->b_cbf[k] / nk);
-        } else {
-            qp_unused_row(w, k);
+    w->m3 = -half;
+    for (k = 0; k < p->n_cbf; k++) {
+        if (!(w->norm[k] > 0.0f)) {
+            w->rs[k] = 0.0f;
+            w->d[k] = FLT_MAX;
+            continue;
         }
+        w->rs[k] = half / w->norm[k];
+        w->d[k] = w->slack[k] * w->rs[k] - half * lift;
     }
-    qp_unused_row(w, ROW_CLF(n));
-    qp_set_box(w, p);
-    qp_unused_row(w, ROW_DELTA(n));
+    qp_set_fixed(w, p, 0);
 }
 
-/* Orthogonalise v_in against q[0..n-1] twice: v = residual, rc = Q^T v_in. */
+/* Unit LDP row i of the current phase. */
+static void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float *m)
+{
+    int j;
+    if (i < p->n_cbf) {
+        const float *a = p->a_cbf[i];
+        for (j = 0; j < 3; j++) {
+            m[j] = a[j] * w->xs[j] * w->rs[i];
+        }
+        m[3] = w->m3;
+    } else {
+        for (j = 0; j < 4; j++) {
+            m[j] = w->mfix[i - p->n_cbf][j];
+        }
+    }
+}
+
+/* 1 if row i exists in the current phase. */
+static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
+{
+    return i < p->n_cbf ? w->rs[i] > 0.0f : w->sfix[i - p->n_cbf] > 0.0f;
+}
+
+/* Orthogonalise v_in against q[0..n-1] twice: v = residual, rc = Q^T v_in.
+ * (Always twice: a DGKS-style conditional second pass let nearly dependent
+ * rows cycle to the iteration limit on the nasty test family.) */
 static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *rc)
 {
     int pass, k, j;
@@ -287,11 +330,13 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
 static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho)
 {
     int i, j;
+    float inv;
     if (rho < SY_QP_TOL_ABS) {
         rho = SY_QP_TOL_ABS;
     }
+    inv = 1.0f / rho;
     for (j = 0; j < 4; j++) {
-        w->q[k][j] = v[j] / rho;
+        w->q[k][j] = v[j] * inv;
     }
     for (i = 0; i < k; i++) {
         w->r[i][k] = rc[i];
@@ -299,26 +344,39 @@ static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, f
     w->r[k][k] = rho;
 }
 
-static void qp_qr_rebuild(sy_qp_work_t *w)
+/* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
+static void qp_push(sy_qp_work_t *w, int row, const float *m, const float *v, const float *rc,
+                    float rho, float lam)
 {
-    int k;
-    for (k = 0; k < w->n_act; k++) {
-        float v[4], rc[4];
-        float rho = qp_orth(w, k, w->m[w->act[k]], v, rc);
-        qp_qr_put(w, k, v, rc, rho);
+    const int n = w->n_act;
+    int j;
+    qp_qr_put(w, n, v, rc, rho);
+    for (j = 0; j < 4; j++) {
+        w->am[n][j] = m[j];
     }
+    w->act[n] = row;
+    w->lam[n] = lam;
+    w->n_act = n + 1;
 }
 
-/* Drop working-set entry pos, keep the order of the others, refactorise. */
+/* Drop working-set entry pos, keep the order of the others. Gram-Schmidt is
+ * sequential, so only the columns from pos on are refactorised. */
 static void qp_remove(sy_qp_work_t *w, int pos)
 {
-    int k;
+    int k, j;
     for (k = pos; k + 1 < w->n_act; k++) {
         w->act[k] = w->act[k + 1];
         w->lam[k] = w->lam[k + 1];
+        for (j = 0; j < 4; j++) {
+            w->am[k][j] = w->am[k + 1][j];
+        }
     }
     w->n_act--;
-    qp_qr_rebuild(w);
+    for (k = pos; k < w->n_act; k++) {
+        float v[4], rc[4];
+        float rho = qp_orth(w, k, w->am[k], v, rc);
+        qp_qr_put(w, k, v, rc, rho);
+    }
 }
 
 static int qp_in_set(const sy_qp_work_t *w, int row)
@@ -332,11 +390,108 @@ static int qp_in_set(const sy_qp_work_t *w, int row)
     return 0;
 }
 
+/* Warm start: the rows of w->act that exist in the current phase and are
+ * linearly independent become the working set with multipliers 0 (u = 0, the
+ * dual iterate lam = 0, is dual feasible for any working set; the first pass
+ * of qp_ldp drops the rows whose equality multipliers are negative). */
+static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
+{
+    int rows[4];
+    int count = w->n_act, k;
+    for (k = 0; k < count; k++) {
+        rows[k] = w->act[k];
+    }
+    w->n_act = 0;
+    for (k = 0; k < count; k++) {
+        float m[4], v[4], rc[4], rho;
+        if (!qp_row_used(w, p, rows[k])) {
+            continue;
+        }
+        qp_row(w, p, rows[k], m);
+        rho = qp_orth(w, w->n_act, m, v, rc);
+        if (rho > SY_QP_TOL_DEP) {
+            qp_push(w, rows[k], m, v, rc, rho, 0.0f);
+        }
+    }
+}
+
+/* Row `row` with violation viol becomes the candidate if it is the worst so
+ * far and beyond the rounding level of m . u - d, taken from the componentwise
+ * size mag (so tiny-weight coordinates are not drowned by heavy ones), and
+ * neither in the working set nor set aside. */
+QP_INLINE void qp_pick(const sy_qp_work_t *w, int row, float viol, float mag,
+                       unsigned long long skip, float *worst, int *add)
+{
+    if (viol > *worst && viol > SY_QP_TOL_REL * mag + SY_QP_TOL_ABS && !((skip >> row) & 1ULL) &&
+        !qp_in_set(w, row)) {
+        *worst = viol;
+        *add = row;
+    }
+}
+
+/* The most violated row at w->u beyond its componentwise rounding level, not
+ * in the working set and not set aside; -1 if none. *worst = its violation.
+ * Screening: a unit CBF row m_k = (n, m3) with |n| = (1 - m3^2)^1/2 has
+ * m_k . u - d_k <= |n| |u_mu| + m3 u_4 - d_k, so rows with d_k above that
+ * bound (plus a rounding margin well below the violation threshold, which is
+ * >= 8 eps (|m3 u_4| + |d_k|)) are skipped unevaluated. */
+static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
+                            unsigned long long skip, float *worst_out)
+{
+    const int n = p->n_cbf;
+    const float *u = w->u;
+    const float z0 = w->xs[0] * u[0], z1 = w->xs[1] * u[1], z2 = w->xs[2] * u[2];
+    const float c3 = w->m3 * u[3];
+    const float cap = sqrtf((1.0f - w->m3 * w->m3) * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2])) *
+                          (1.0f + 16.0f * FLT_EPSILON) +
+                      c3 + 4.0f * FLT_EPSILON * fabsf(c3);
+    float worst = 0.0f;
+    int add = -1;
+    int i;
+    for (i = 0; i < n; i++) {
+        const float *a = p->a_cbf[i];
+        float t0, t1, t2, viol, mag;
+        if (w->d[i] >= cap) {
+            continue; /* cannot be violated (unused rows have d = FLT_MAX) */
+        }
+        t0 = a[0] * z0;
+        t1 = a[1] * z1;
+        t2 = a[2] * z2;
+        viol = (t0 + t1 + t2) * w->rs[i] + c3 - w->d[i];
+        if (viol <= worst) {
+            continue;
+        }
+        mag = (fabsf(t0) + fabsf(t1) + fabsf(t2)) * w->rs[i] + fabsf(c3) + fabsf(w->d[i]);
+        qp_pick(w, i, viol, mag, skip, &worst, &add);
+    }
+    /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. */
+    if (w->sfix[ROW_CLF(0)] > 0.0f) {
+        const float *mi = w->mfix[ROW_CLF(0)];
+        const float di = w->d[ROW_CLF(n)];
+        qp_pick(w, ROW_CLF(n), qp_dot4(mi, u) - di,
+                fabsf(mi[0] * u[0]) + fabsf(mi[1] * u[1]) + fabsf(mi[2] * u[2]) +
+                    fabsf(mi[3] * u[3]) + fabsf(di),
+                skip, &worst, &add);
+    }
+    for (i = 0; i < 3; i++) {
+        const float dup = w->d[ROW_UPPER(n, i)], dlo = w->d[ROW_LOWER(n, i)];
+        qp_pick(w, ROW_UPPER(n, i), u[i] - dup, fabsf(u[i]) + fabsf(dup), skip, &worst, &add);
+        qp_pick(w, ROW_LOWER(n, i), -u[i] - dlo, fabsf(u[i]) + fabsf(dlo), skip, &worst, &add);
+    }
+    if (w->sfix[ROW_DELTA(0)] > 0.0f) {
+        qp_pick(w, ROW_DELTA(n), -u[3], fabsf(u[3]), skip, &worst, &add);
+    }
+    *worst_out = worst;
+    return add;
+}
+
 /* Dual active-set iteration on min 1/2 |u|^2 s.t. M u <= d (unit rows). On
  * return w->u is the last dual-feasible primal point and w->act/w->lam the
- * working set with its multipliers. feasible = 1 for the fallback phases,
+ * working set with its multipliers. warm = 1 starts from the rows in w->act
+ * (qp_warm), else from the empty set. feasible = 1 for the fallback phases,
  * feasible by construction: a Farkas certificate there is rounding only. */
-static sy_status_t qp_ldp(sy_qp_work_t *w, int max_iter, int feasible, int *iterations)
+static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_iter, int warm,
+                          int feasible, int *iterations)
 {
     int iter = 0;
     int j;
@@ -345,7 +500,11 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, int max_iter, int feasible, int *iter
      * violation is at the rounding level of u (no usable Farkas certificate). */
     unsigned long long skip = 0ULL;
     int stall = 0; /* iterations since u last moved beyond rounding */
-    w->n_act = 0;
+    if (warm) {
+        qp_warm(w, p);
+    } else {
+        w->n_act = 0;
+    }
     for (j = 0; j < 4; j++) {
         w->u[j] = 0.0f;
     }
@@ -420,28 +579,11 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, int max_iter, int feasible, int *iter
             stall = du <= SY_QP_TOL_NOISE * unorm ? stall + 1 : 0;
         }
         {
-            float worst = 0.0f;
-            int add = -1;
-            float v[4], rc[4], c[4];
+            float worst;
+            float madd[4], v[4], rc[4], c[4];
             float rho, lam_add, noise = 0.0f;
             int first;
-            for (i = 0; i < w->n_rows; i++) {
-                const float *mi = w->m[i];
-                const float *ui = w->u;
-                float viol = qp_dot4(mi, ui) - w->d[i];
-                float mag;
-                if (viol <= worst || w->s[i] <= 0.0f) {
-                    continue; /* satisfied, not the worst, or unused (m = 0, d = 0) */
-                }
-                /* Threshold from the componentwise size of m_i . u - d_i. */
-                mag = fabsf(mi[0] * ui[0]) + fabsf(mi[1] * ui[1]) + fabsf(mi[2] * ui[2]) +
-                      fabsf(mi[3] * ui[3]) + fabsf(w->d[i]);
-                if (viol > SY_QP_TOL_REL * mag + SY_QP_TOL_ABS && !((skip >> i) & 1ULL) &&
-                    !qp_in_set(w, i)) {
-                    worst = viol;
-                    add = i;
-                }
-            }
+            int add = qp_most_violated(w, p, skip, &worst);
             if (add < 0) {
                 *iterations = iter;
                 return SY_OK;
@@ -458,12 +600,10 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, int max_iter, int feasible, int *iter
                 return SY_QP_ITERATION_LIMIT;
             }
             iter++;
-            rho = qp_orth(w, n, w->m[add], v, rc);
+            qp_row(w, p, add, madd);
+            rho = qp_orth(w, n, madd, v, rc);
             if (rho > SY_QP_TOL_DEP && n < 4) {
-                qp_qr_put(w, n, v, rc, rho);
-                w->act[n] = add;
-                w->lam[n] = 0.0f;
-                w->n_act = n + 1;
+                qp_push(w, add, madd, v, rc, rho, 0.0f);
                 skip = 0ULL;
                 continue;
             }
@@ -521,14 +661,11 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, int max_iter, int feasible, int *iter
                 lam_add += alpha;
                 qp_remove(w, block);
                 n = w->n_act;
-                rho = qp_orth(w, n, w->m[add], v, rc);
+                rho = qp_orth(w, n, madd, v, rc);
             }
             if (block >= 0) {
                 skip = 0ULL;
-                qp_qr_put(w, n, v, rc, rho);
-                w->act[n] = add;
-                w->lam[n] = lam_add;
-                w->n_act = n + 1;
+                qp_push(w, add, madd, v, rc, rho, lam_add);
                 continue;
             }
             /* No row can leave: the ray p (from the current, dual feasible
@@ -557,36 +694,40 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
 }
 
 /* max_k (n_k . mu - c_k) over the non-null CBF rows, -FLT_MAX if none; size =
- * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). */
+ * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). The
+ * maxima of the ratios are found by cross-multiplication (norms > 0), so only
+ * the two winners are divided. */
 static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
                           float *size)
 {
-    float worst = -FLT_MAX;
-    float big = 0.0f;
+    float worst_num = -FLT_MAX, worst_den = 1.0f;
+    float big_num = 0.0f, big_den = 1.0f;
     int k;
     for (k = 0; k < p->n_cbf; k++) {
-        float nk = w->row_norm[k];
+        const float *a = p->a_cbf[k];
+        const float nk = w->norm[k];
         float v, mag;
-        if (nk <= 0.0f) {
+        if (!(nk > 0.0f)) {
             continue;
         }
-        v = (p->a_cbf[k][0] * mu[0] + p->a_cbf[k][1] * mu[1] + p->a_cbf[k][2] * mu[2] -
-             p->b_cbf[k]) /
-            nk;
-        mag = (fabsf(p->a_cbf[k][0] * mu[0]) + fabsf(p->a_cbf[k][1] * mu[1]) +
-               fabsf(p->a_cbf[k][2] * mu[2]) + fabsf(p->b_cbf[k])) /
-              nk;
-        if (v > worst) {
-            worst = v;
+        v = a[0] * mu[0] + a[1] * mu[1] + a[2] * mu[2] - p->b_cbf[k];
+        if (v * worst_den > worst_num * nk) {
+            worst_num = v;
+            worst_den = nk;
         }
-        if (v > 0.0f && mag > big) {
-            big = mag; /* size of the violated (relaxed, binding) rows only */
+        if (v > 0.0f && size != 0) {
+            mag = fabsf(a[0] * mu[0]) + fabsf(a[1] * mu[1]) + fabsf(a[2] * mu[2]) +
+                  fabsf(p->b_cbf[k]);
+            if (mag * big_den > big_num * nk) {
+                big_num = mag; /* size of the violated (relaxed, binding) rows only */
+                big_den = nk;
+            }
         }
     }
     if (size != 0) {
-        *size = big;
+        *size = big_num / big_den;
     }
-    return worst;
+    return worst_num > -FLT_MAX ? worst_num / worst_den : -FLT_MAX;
 }
 
 static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
@@ -614,15 +755,17 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
     if (with_multipliers) {
         for (k = 0; k < w->n_act; k++) {
             int row = w->act[k];
-            float nu = w->s[row] > 0.0f ? w->lam[k] / w->s[row] : 0.0f;
-            if (row < n) {
-                res->lambda_cbf[row] = nu;
+            if (row < n) { /* the row's scale is 1/rs */
+                res->lambda_cbf[row] = w->lam[k] * w->rs[row];
                 res->active_cbf[res->n_active_cbf++] = row;
-            } else if (row == ROW_CLF(n)) {
-                res->lambda_clf = nu;
-                res->clf_active = 1;
-            } else if (row < ROW_DELTA(n)) {
-                res->lambda_box[row - ROW_UPPER(n, 0)] = nu;
+            } else {
+                float nu = w->sfix[row - n] > 0.0f ? w->lam[k] / w->sfix[row - n] : 0.0f;
+                if (row == ROW_CLF(n)) {
+                    res->lambda_clf = nu;
+                    res->clf_active = 1;
+                } else if (row < ROW_DELTA(n)) {
+                    res->lambda_box[row - ROW_UPPER(n, 0)] = nu;
+                }
             }
         }
     }
@@ -644,64 +787,67 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
 {
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
-    int null_violated = 0;
+    int null_violated = 0, fast, rows_ok = 1;
     float mu[3];
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
-    st = qp_validate(problem, settings);
-    if (st != SY_OK) {
-        return st;
+    /* Validation: the scalars here, the CBF rows inside the row loop below;
+     * any failure is classified by the full qp_validate. */
+    if (!qp_scalars_ok(problem, settings)) {
+        st = qp_validate(problem, settings);
+        return st != SY_OK ? st : SY_ERR_RANGE;
     }
     n = problem->n_cbf;
-    for (k = 0; k < n; k++) {
-        const float *a = problem->a_cbf[k];
-        float amax = fabsf(a[0]);
-        for (j = 1; j < 3; j++) {
-            if (fabsf(a[j]) > amax) {
-                amax = fabsf(a[j]);
-            }
-        }
-        if (amax < SY_QP_NULL_ROW) {
-            work->row_norm[k] = 0.0f;
-            if (problem->b_cbf[k] < 0.0f) {
-                null_violated = 1;
-            }
-        } else {
-            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
-            work->row_norm[k] = sqrtf(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
-        }
-    }
-
     /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
      * (cost 0). Exact comparisons in the problem's own units. */
-    if (!null_violated) {
+    {
         const float *md = problem->mu_d;
-        int ok =
-            problem->a_clf[0] * md[0] + problem->a_clf[1] * md[1] + problem->a_clf[2] * md[2] <=
-            problem->b_clf;
+        fast = problem->a_clf[0] * md[0] + problem->a_clf[1] * md[1] + problem->a_clf[2] * md[2] <=
+               problem->b_clf;
         for (j = 0; j < 3; j++) {
-            ok &= md[j] >= problem->mu_min[j] && md[j] <= problem->mu_max[j];
+            fast &= md[j] >= problem->mu_min[j] && md[j] <= problem->mu_max[j];
         }
-        for (k = 0; k < n && ok; k++) {
-            const float *a = problem->a_cbf[k];
-            ok = work->row_norm[k] <= 0.0f ||
-                 a[0] * md[0] + a[1] * md[1] + a[2] * md[2] <= problem->b_cbf[k];
+    }
+    for (k = 0; k < n; k++) {
+        const float *a = problem->a_cbf[k];
+        const float *md = problem->mu_d;
+        const float norm2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+        float amax = fabsf(a[0]);
+        amax = fabsf(a[1]) > amax ? fabsf(a[1]) : amax;
+        amax = fabsf(a[2]) > amax ? fabsf(a[2]) : amax;
+        /* amax <= 1e6 fails for inf and large entries, norm2 <= FLT_MAX for NaN. */
+        rows_ok &= (amax <= SY_QP_MAX_ABS) & (norm2 <= FLT_MAX) &
+                   (fabsf(problem->b_cbf[k]) <= SY_QP_MAX_ABS);
+        if (amax < SY_QP_NULL_ROW) {
+            work->norm[k] = 0.0f;
+            work->slack[k] = problem->b_cbf[k];
+            null_violated |= problem->b_cbf[k] < 0.0f;
+        } else {
+            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
+            const float dot = a[0] * md[0] + a[1] * md[1] + a[2] * md[2];
+            work->norm[k] = sqrtf(norm2);
+            work->slack[k] = problem->b_cbf[k] - dot;
+            fast &= dot <= problem->b_cbf[k];
         }
-        if (ok) {
-            work->n_act = 0;
-            qp_fill(work, problem, md, 0, result);
-            result->delta = 0.0f;
-            result->cbf_relax = 0.0f;
-            result->status = SY_OK;
-            result->phase = 0;
-            result->iterations = 0;
-            return SY_OK;
-        }
+    }
+    if (!rows_ok) {
+        st = qp_validate(problem, settings);
+        return st != SY_OK ? st : SY_ERR_RANGE;
+    }
+    if (fast && !null_violated) {
+        work->n_act = 0;
+        qp_fill(work, problem, problem->mu_d, 0, result);
+        result->delta = 0.0f;
+        result->cbf_relax = 0.0f;
+        result->status = SY_OK;
+        result->phase = 0;
+        result->iterations = 0;
+        return SY_OK;
     }
 
     qp_setup_main(work, problem, 0.0f);
-    st = qp_ldp(work, settings->max_iter, 0, &it);
+    st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
     total = it;
     if (st != SY_QP_INFEASIBLE && !null_violated) {
         qp_mu_from_u(work, problem, mu);
@@ -713,7 +859,8 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         return st;
     }
 
-    /* Fallback, phase 1: least uniform violation inside the box. */
+    /* Fallback, phase 1: least uniform violation inside the box, warm started
+     * from the rows that certified infeasibility. */
     {
         float reach = 0.0f, lift, t1, size, relax;
         float mu1[3];
@@ -725,7 +872,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
         lift = SY_QP_LIFT * (1.0f + sqrtf(reach));
         qp_setup_phase1(work, problem, lift);
-        st = qp_ldp(work, settings->max_iter, 1, &it);
+        st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
         total += it;
         if (st == SY_QP_INFEASIBLE) {
             for (j = 0; j < 3; j++) {
@@ -740,9 +887,10 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
         relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
 
-        /* Phase 2: the original cost with the CBF rows relaxed by relax. */
+        /* Phase 2: the original cost with the CBF rows relaxed by relax, warm
+         * started from phase 1's working set. */
         qp_setup_main(work, problem, relax);
-        st = qp_ldp(work, settings->max_iter, 1, &it);
+        st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
         total += it;
         if (st == SY_OK) {
             qp_mu_from_u(work, problem, mu);

@@ -104,23 +104,30 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (1344 B); contents are scratch between calls. */
+/* Caller-owned workspace (1040 B); contents are scratch between calls.
+ * CBF row k of the current phase's LDP is m_k = (A_k .* xs) rs_k + m3 e_4,
+ * built when it enters the working set; the other rows are stored. */
 typedef struct {
-    int n_rows;                       /* rows of the current LDP */
-    float m[SY_MAX_OBSTACLES + 8][4]; /* unit LDP rows M (n_rows x 4) */
-    float d[SY_MAX_OBSTACLES + 8];    /* LDP right-hand sides (n_rows) */
-    float s[SY_MAX_OBSTACLES + 8];    /* row scale |G_i D^-1/2| (n_rows); 0 = unused row */
-    float x0[4];                      /* unconstrained minimiser of the current phase */
-    float xs[4];                      /* D^-1/2: x = x0 + xs .* u */
-    float u[4];                       /* LDP primal iterate */
-    int n_act;                        /* working-set size, [0, 4] */
-    int act[5];                       /* working-set row indices */
-    float lam[5];                     /* dual iterate on the working set, >= 0 */
-    float q[4][4];                    /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
-    float r[4][4];                    /* R: upper triangular, M_W^T = Q R */
-    float y[4];                       /* R^-T d_W */
-    float lam_star[4];                /* equality-constrained multipliers on W */
-    float row_norm[SY_MAX_OBSTACLES]; /* |A_k| of the CBF rows, 0 for null rows */
+    float x0[4];                   /* unconstrained minimiser of the current phase */
+    float xs[4];                   /* D^-1/2: x = x0 + xs .* u */
+    float m3;                      /* 4th entry of every unit CBF row of the phase */
+    float norm[SY_MAX_OBSTACLES];  /* |A_k|, 0 for null rows */
+    float slack[SY_MAX_OBSTACLES]; /* b_k - A_k . mu_d [b units] */
+    float rs[SY_MAX_OBSTACLES];    /* CBF unit-row scale 1/|(A_k, g_4) .* xs|; 0 = unused */
+    float d[SY_MAX_OBSTACLES + 8]; /* LDP right-hand sides (CBF rows, then the fixed rows);
+                                      FLT_MAX for unused CBF rows */
+    float mfix[8][4];              /* unit LDP rows CLF, mu <= mu_max (3), mu >= mu_min (3),
+                                      delta >= 0 */
+    float sfix[8];                 /* their scale |g .* xs|; 0 = unused in this phase */
+    float u[4];                    /* LDP primal iterate */
+    int n_act;                     /* working-set size, [0, 4] */
+    int act[4];                    /* working-set row indices */
+    float lam[4];                  /* dual iterate on the working set, >= 0 */
+    float am[4][4];                /* unit rows of the working set */
+    float q[4][4];                 /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
+    float r[4][4];                 /* R: upper triangular, M_W^T = Q R */
+    float y[4];                    /* R^-T d_W */
+    float lam_star[4];             /* equality-constrained multipliers on W */
 } sy_qp_work_t;
 
 typedef struct {
