@@ -140,6 +140,10 @@ def test_study_is_deterministic_across_job_counts():
     assert [(r["method"], r["flight"]) for r in one] == [(r["method"], r["flight"]) for r in two]
     assert json.dumps([r["metrics"] for r in one]) == json.dumps([r["metrics"] for r in two])
     assert sum(r["metrics"]["detections"] for r in one) > 0
+    for r in one:  # the cost split covers the whole flight time
+        assert set(r["cost_s"]) == {"camera_tracks", "controller", "plant", "metrics", "other"}
+        assert sum(r["cost_s"].values()) == pytest.approx(r["wall_s"], rel=1e-9)
+        assert min(r["cost_s"][k] for k in ("camera_tracks", "controller", "plant")) > 0
     # paired: the no-avoidance threat depends only on the obstacle set
     threat = {(r["flight"], r["metrics"]["threat"]) for r in one}
     assert len(threat) == 3

@@ -144,6 +144,7 @@ def _fly_record(
         "flight": flight,
         "metrics": res.metrics.to_dict(),
         "wall_s": res.wall_s,
+        "cost_s": res.cost_s,
     }
 
 
@@ -329,6 +330,24 @@ def format_table(summary: dict[str, dict[str, Any]], title: str = "") -> str:
     return "\n".join(lines)
 
 
+def cost_split(records: list[dict[str, Any]]) -> dict[str, float]:
+    """Summed ``cost_s`` of the flights (where each part of the CPU time went) [s]."""
+    total: dict[str, float] = {}
+    for r in records:
+        for key, v in r.get("cost_s", {}).items():
+            total[key] = total.get(key, 0.0) + v
+    return total
+
+
+def format_cost(split: dict[str, float]) -> str:
+    """One line: each part's share of the summed flight time."""
+    whole = sum(split.values())
+    if whole <= 0:
+        return "cost: -"
+    parts = ", ".join(f"{k} {100 * v / whole:.0f} %" for k, v in split.items())
+    return f"cost of {whole:.1f} s flight time: {parts}"
+
+
 def _git_commit() -> str | None:
     try:
         here = Path(__file__).resolve().parent
@@ -379,6 +398,7 @@ def results_document(
             "mean_flight_s": sum(per_flight) / len(per_flight) if per_flight else None,
             "max_flight_s": max(per_flight, default=None),
             "cpu_count": os.cpu_count(),
+            "cost_split_s": cost_split(records),
         },
         "flights": records,
     }
@@ -512,5 +532,6 @@ def _main(args: argparse.Namespace) -> int:
         f"{doc['timing']['mean_flight_s']:.2f} s per flight"
     )
     print(format_table(doc["summary"], title))
+    print(format_cost(doc["timing"]["cost_split_s"]))
     print(f"results: {path}")
     return 0

@@ -206,11 +206,16 @@ class FlightResult:
     the controller saw, detections: list of (t_capture, id); with the core backend also
     perception: per tick the controller's perception input (r_k, theta_k, h_k, tau_k)
     arrays, from which the risk density of that tick follows.
+
+    ``cost_s`` splits ``wall_s`` [s]: camera_tracks (frames, detections, track updates),
+    controller (track prediction and the controller step, cffi included), plant (RK4),
+    metrics, other (setup, logging, the trace).
     """
 
     metrics: FlightMetrics
     wall_s: float
     trace: dict[str, Any] | None = field(default=None, repr=False)
+    cost_s: dict[str, float] = field(default_factory=dict)
 
 
 def controller_params(
@@ -422,6 +427,8 @@ def fly(
     record_perception = options.record and options.backend == "core"
     perception_log: list[tuple[np.ndarray, ...]] = []
     crash: str | None = None
+    clock = time.perf_counter
+    cost_sense = cost_control = cost_plant = 0.0  # s, the split of FlightResult.cost_s
     for k in range(n_ticks):
         tk = float(t[k])
         pos_log[k] = s_l[0:3]
@@ -430,6 +437,7 @@ def fly(
         if s_l[2] <= GROUND_Z_M or s_l[7] * s_l[7] + s_l[8] * s_l[8] > 0.5:
             crash = "ground" if s_l[2] <= GROUND_Z_M else "flipped"
             break
+        c0 = clock()
         if is_capture[k] and n_obs:
             dets = camera.detect(
                 tk, s_l[0:3], _yaw(s_l), truth_at_capture[frame_index[k]], radius, noise_rng
@@ -441,6 +449,8 @@ def fly(
             _, dets = pending.pop(0)
             for d in dets:
                 upd(d.obstacle_id, d.position_m, radius, d.time_s, now_s=tk)
+        c1 = clock()
+        cost_sense += c1 - c0
         try:
             motors, mu, psi_d, qp_status, status, n_tr = stepper.step(
                 tk, s_l, rd_l[k], vd_l[k], ad_l[k]
@@ -448,6 +458,8 @@ def fly(
         except SafeyawError as exc:
             crash = f"controller error: {exc}"
             break
+        c2 = clock()
+        cost_control += c2 - c1
         if record_perception:
             perception_log.append(stepper.perception_input())
         mu_log.append(mu)
@@ -457,12 +469,14 @@ def fly(
         ntr_log.append(n_tr)
         if k + 1 < n_ticks:
             s_l = advance(s_l, motors)
+        cost_plant += clock() - c2
 
     # keep the ticks that have a control output (all of them unless the flight crashed)
     n_done = len(mu_log)
     t, pos_log, vel_log, q_log = t[:n_done], pos_log[:n_done], vel_log[:n_done], q_log[:n_done]
     rd_all = rd_all[:n_done]
     mu_arr = np.array(mu_log).reshape(n_done, 3)
+    c3 = clock()
     metrics = _metrics(
         scenario, obstacles, options, t, pos_log, vel_log, q_log, mu_arr, rd_all, qp_log,
         st_log, detections, crash,
@@ -484,7 +498,11 @@ def fly(
         }
         if record_perception:
             trace["perception"] = perception_log
-    return FlightResult(metrics, time.perf_counter() - wall0, trace)
+    wall = time.perf_counter() - wall0
+    cost = {"camera_tracks": cost_sense, "controller": cost_control, "plant": cost_plant,
+            "metrics": clock() - c3}  # fmt: skip
+    cost["other"] = wall - sum(cost.values())
+    return FlightResult(metrics, wall, trace, cost)
 
 
 def run_flight(
