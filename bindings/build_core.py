@@ -18,7 +18,16 @@ CORE = ROOT / "firmware" / "core"
 INCLUDE = CORE / "include"
 # Headers whose cdef blocks use another header's types come after it; the rest follow
 # alphabetically.
-_ORDER = ["status.h", "perception.h", "qp.h", "safety.h", "control.h", "tracks.h", "protocol.h"]
+_ORDER = [
+    "status.h",
+    "perception.h",
+    "qp.h",
+    "safety.h",
+    "control.h",
+    "tracks.h",
+    "controller.h",
+    "protocol.h",
+]
 HEADERS = sorted(
     (INCLUDE / "safeyaw").glob("*.h"),
     key=lambda h: (_ORDER.index(h.name) if h.name in _ORDER else len(_ORDER), h.name),

@@ -20,8 +20,10 @@ from safeyaw.errors import Status
 ROOT = Path(__file__).resolve().parent.parent
 NAN, INF = math.nan, math.inf
 FLT_MAX = P.FLT_MAX
-HOST_TYPES = (P.T_DETECTION, P.T_CLEAR, P.T_RESET, P.T_REMOVE, P.T_PING)
-ALL_TYPES = (*HOST_TYPES, P.T_ACK, P.T_TELEMETRY)
+HOST_TYPES = (
+    P.T_DETECTION, P.T_CLEAR, P.T_RESET, P.T_REMOVE, P.T_PING, P.T_REPLAY_STATE, P.T_REPLAY_STEP,
+)  # fmt: skip
+ALL_TYPES = (*HOST_TYPES, P.T_ACK, P.T_TELEMETRY, P.T_REPLAY_RESULT)
 
 
 def f32(x: float) -> float:
@@ -58,6 +60,22 @@ def py_to_c(msg: P.Message) -> object:
         a = m.ack
         a.acked_seq, a.last_seq, a.status = msg.acked_seq, msg.last_seq, msg.status
         a.track_count, a.last_valid = msg.track_count, int(msg.last_valid)
+    elif isinstance(msg, P.ReplayState):
+        m.type = P.T_REPLAY_STATE
+        r = m.replay_state
+        r.step, r.part, r.value = msg.step & 0xFF, msg.part, list(msg.values)
+    elif isinstance(msg, P.ReplayStep):
+        m.type = P.T_REPLAY_STEP
+        m.replay_step.step = msg.step
+        m.replay_step.flags = (P.REPLAY_YAW_D if msg.has_yaw_d else 0) | (
+            P.REPLAY_FRESH if msg.fresh else 0
+        )
+    elif isinstance(msg, P.ReplayResult):
+        m.type = P.T_REPLAY_RESULT
+        r = m.replay_result
+        r.step, r.status, r.qp_status = msg.step, msg.status, msg.qp_status
+        r.psi_d_rad, r.mu_m_s2 = msg.psi_d_rad, list(msg.mu_m_s2)
+        r.compute_us, r.cycles = msg.compute_us, msg.cycles
     else:
         m.type = P.T_TELEMETRY
         t = m.telemetry
@@ -86,6 +104,24 @@ def c_to_py(m: object) -> P.Message:
     if kind == P.T_ACK:
         a = m.ack
         return P.Ack(seq, a.acked_seq, a.last_seq, a.status, a.track_count, bool(a.last_valid))
+    if kind == P.T_REPLAY_STATE:
+        r = m.replay_state
+        return P.ReplayState(seq, r.step, r.part, tuple(r.value))
+    if kind == P.T_REPLAY_STEP:
+        f = m.replay_step.flags
+        return P.ReplayStep(seq, m.replay_step.step, bool(f & 1), bool(f & 2))
+    if kind == P.T_REPLAY_RESULT:
+        r = m.replay_result
+        return P.ReplayResult(
+            seq,
+            r.step,
+            r.status,
+            r.qp_status,
+            r.psi_d_rad,
+            tuple(r.mu_m_s2),
+            r.compute_us,
+            r.cycles,
+        )
     t = m.telemetry
     return P.Telemetry(
         seq,
@@ -155,6 +191,25 @@ def random_message(rng: np.random.Generator, kind: int | None = None, grid: bool
             int(rng.integers(0, 33)),
             bool(rng.random() < 0.8),
         )
+    if kind == P.T_REPLAY_STATE:
+        values = rng.normal(0, 10, 6) * 10.0 ** rng.integers(-3, 4, 6)
+        return P.ReplayState(seq, int(rng.integers(0, 256)), int(rng.integers(0, 4)), tuple(values))
+    if kind == P.T_REPLAY_STEP:
+        return P.ReplayStep(
+            seq, int(rng.integers(0, 65536)), bool(rng.random() < 0.5), bool(rng.random() < 0.5)
+        )
+    if kind == P.T_REPLAY_RESULT:
+        f = [f32(v) for v in rng.normal(0, 3, 4)]
+        return P.ReplayResult(
+            seq,
+            int(rng.integers(0, 65536)),
+            int(rng.integers(-128, 128)),
+            int(rng.integers(-128, 128)),
+            f[0],
+            (f[1], f[2], f[3]),
+            int(rng.integers(0, 65536)),
+            int(rng.integers(0, 2**32)),
+        )
     floats = [f32(v) for v in rng.normal(0, 10, 4) * 10.0 ** rng.integers(-3, 4, 4)]
     if rng.random() < 0.2:
         floats[3] = FLT_MAX
@@ -189,6 +244,13 @@ def assert_quantised(original: P.Message, decoded: P.Message) -> None:
             original.qp_status,
             original.track_count,
             original.compute_us,
+        )
+    elif isinstance(original, P.ReplayState):
+        assert decoded == P.ReplayState(
+            original.seq,
+            original.step & 0xFF,
+            original.part,
+            tuple(f32(v) for v in original.values),
         )
     else:
         assert decoded == original
@@ -417,6 +479,25 @@ def malformed_packets() -> list[tuple[str, bytes]]:
     b = bytearray(ack)
     b[10] = 3
     cases.append(("ack flags 3", bytes(b)))
+    state = bytearray(P.encode(P.ReplayState(1, 2, 3, (0.0,) * 6)))
+    for part in (4, 255):
+        b = bytearray(state)
+        b[5] = part
+        cases.append((f"replay part {part}", bytes(b)))
+    for off in (6, 26):
+        b = bytearray(state)
+        b[off : off + 4] = struct.pack("<f", INF if off == 6 else NAN)
+        cases.append((f"replay value at {off} not finite", bytes(b)))
+    step = bytearray(P.encode(P.ReplayStep(1, 2)))
+    for flags in (4, 0x80):
+        b = bytearray(step)
+        b[6] = flags
+        cases.append((f"replay step flags 0x{flags:02x}", bytes(b)))
+    result = bytearray(P.encode(P.ReplayResult(1, 2, 0, 0, 0.0, (0.0, 0.0, 0.0), 1, 2)))
+    for off in (8, 20):
+        b = bytearray(result)
+        b[off : off + 4] = struct.pack("<f", NAN)
+        cases.append((f"replay result NaN at {off}", bytes(b)))
     return cases
 
 
@@ -629,3 +710,97 @@ def test_random_mutations_decoders_agree() -> None:
 def test_sequence_counter_wraps() -> None:
     c = P.SequenceCounter(65534)
     assert [c.next() for _ in range(4)] == [65534, 65535, 0, 1]
+
+
+# ---- replay mode (hardware in the loop) ---------------------------------------------------
+
+
+def _vector(t: float) -> list[float]:
+    """A replay vector with distinct, exactly representable entries."""
+    v = [t] + [0.25 * k for k in range(1, 24)]
+    v[7:11] = [1.0, 0.0, 0.0, 0.0]  # q
+    return v
+
+
+def test_replay_mode_clock_parts_and_input() -> None:
+    link = Link()
+    assert link.tracks.count == 5 and link.tracks.now_s > 1.0
+    counter = P.SequenceCounter(link.seq + 1)
+    v = _vector(0.5)
+
+    def part(k: int) -> P.ReplayState:
+        return P.ReplayState(counter.next(), 3, k, tuple(v[6 * k : 6 * k + 6]))
+
+    st, ack = link.send(part(0))
+    assert st == Status.OK and link.state.replay_mode == 1
+    # entering replay restarts the table: the replay clock (0.5 s) is behind the app's
+    assert link.tracks.count == 0 and link.tracks.now_s == -1.0
+    st, ack = link.send(P.Detection(counter.next(), 4, (1.5, 0.0, 0.5), 0.1, 0.125))
+    assert st == Status.OK
+    (track,) = link.tracks.tracks()
+    assert track.last_seen_s == 0.5 - 0.125  # the replay clock minus the age, not link.t
+    st, ack = link.send(P.ReplayStep(counter.next(), 3))  # parts 1-3 missing
+    assert st == Status.ERR_COUNT and ack.ack.status == Status.ERR_COUNT
+    assert link.state.replay_ready == 0
+    for k in (1, 2, 3):
+        assert link.send(part(k))[0] == Status.OK
+    st, _ = link.send(P.ReplayStep(counter.next(), 260))  # 260 & 0xFF != 3
+    assert st == Status.ERR_COUNT
+    st, _ = link.send(P.ReplayStep(counter.next(), 3, has_yaw_d=True, fresh=True))
+    assert st == Status.OK and link.state.replay_ready == 1
+    inp = ffi.new("sy_controller_input_t *")
+    step = ffi.new("sy_msg_replay_step_t *")
+    st = lib.sy_protocol_replay_input(link.state, link.tracks.cdata, inp, step)
+    assert st == Status.OK and (step.step, step.flags) == (3, 3)
+    got = [inp.t_s, *inp.r_m, *inp.v_m_s, *inp.q, *inp.w_rad_s, *inp.r_d_m, *inp.v_d_m_s]
+    assert got + list(inp.a_d_m_s2) + [inp.yaw_d_rad] == v and inp.has_yaw_d == 1
+    assert inp.obstacles.count == 1 and inp.obstacles.tau_s[0] == pytest.approx(0.125)
+    # taken: a second call finds nothing and touches nothing
+    inp.t_s = -7.0
+    assert (
+        lib.sy_protocol_replay_input(link.state, link.tracks.cdata, inp, step) == Status.ERR_COUNT
+    )
+    assert inp.t_s == -7.0
+    # RESET leaves replay mode with a restarted table (the app clock works again)
+    assert link.send(P.Reset(counter.next()))[0] == Status.OK
+    assert link.state.replay_mode == 0 and link.tracks.count == 0 and link.tracks.now_s == -1.0
+    assert link.send(P.Detection(counter.next(), 4, (0.0, 0.0, 0.5), 0.1), t=2.0)[0] == Status.OK
+    assert link.tracks.tracks()[0].last_seen_s == 2.0
+
+
+def test_replay_rejections() -> None:
+    link = Link()
+    counter = P.SequenceCounter(link.seq + 1)
+    # a negative replay time is a range error: seq consumed, nothing stored
+    st, ack = link.send(P.ReplayState(counter.next(), 1, 0, (-1.0, 0, 0, 0, 0, 0)))
+    assert st == Status.ERR_RANGE and link.state.replay_mode == 0 and link.tracks.count == 5
+    assert ack.ack.last_seq == link.state.last_seq
+    # a step outside replay mode: nothing to run
+    assert link.send(P.ReplayStep(counter.next(), 1))[0] == Status.ERR_COUNT
+    # a replayed (duplicate) part is refused like any replay
+    part = P.ReplayState(counter.next(), 1, 2, (0.0,) * 6)
+    assert link.send(part)[0] == Status.OK
+    mask = link.state.replay_parts
+    assert link.send(part)[0] == Status.ERR_PROTOCOL and link.state.replay_parts == mask
+    # a new step number discards the parts of the old one
+    assert link.send(P.ReplayState(counter.next(), 2, 1, (0.0,) * 6))[0] == Status.OK
+    assert link.state.replay_parts == 0b10
+    null = ffi.NULL
+    inp = ffi.new("sy_controller_input_t *")
+    step = ffi.new("sy_msg_replay_step_t *")
+    assert lib.sy_protocol_replay_input(null, link.tracks.cdata, inp, step) == Status.ERR_NULL
+    assert (
+        lib.sy_protocol_replay_input(link.state, link.tracks.cdata, null, step) == Status.ERR_NULL
+    )
+
+
+def test_replay_states_split() -> None:
+    counter = P.SequenceCounter(65534)
+    parts = P.replay_states(counter, 300, range(24))
+    assert [(p.seq, p.step, p.part) for p in parts] == [
+        (65534, 300, 0), (65535, 300, 1), (0, 300, 2), (1, 300, 3),
+    ]  # fmt: skip
+    assert [v for p in parts for v in p.values] == list(range(24))
+    assert P.decode(P.encode(parts[0])).step == 300 & 0xFF
+    with pytest.raises(ValueError, match="24 entries"):
+        P.replay_states(counter, 1, range(23))

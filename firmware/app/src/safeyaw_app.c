@@ -59,6 +59,19 @@
  * Core step errors (status < 0 with the good params, e.g. an estimator not
  * yet valid): the previous command is held for SY_APP_HOLD_STEPS steps, then
  * the motors stop until a step succeeds.
+ *
+ * Replay (hardware in the loop, hil/): REPLAY_STATE / REPLAY_STEP packets
+ * (protocol.h) queue one replayed step in the shared protocol state. The
+ * stabilizer runs it only while the motors are stopped (a zero-thrust or no
+ * setpoint: the Crazyflie is on the ground), in its own 500 Hz slot: it takes
+ * the step under the zero-timeout lock (sy_protocol_replay_input), runs
+ * sy_controller_step with the staged params (as a flight step: a rejected
+ * set is reverted) on its own replay state (g_replay,
+ * fresh on the replay's first step) outside the lock, timed like a flight
+ * step, and posts the result under the lock (retried on the next tick if the
+ * lock was busy). The app task sends it as a REPLAY_RESULT and, while in
+ * replay mode, waits 1 ms instead of 10 for packets so a step's round trip is
+ * not padded by the receive timeout. A replay never moves the motors.
  */
 #include <math.h>
 #include <stdbool.h>
@@ -118,7 +131,9 @@ typedef struct {
     StaticSemaphore_t lock_buffer;
     sy_tracks_t tracks;
     sy_protocol_state_t protocol;
-    sy_msg_telemetry_t telemetry; /* snapshot of the latest step */
+    sy_msg_telemetry_t telemetry;         /* snapshot of the latest step */
+    sy_msg_replay_result_t replay_result; /* posted by the stabilizer */
+    int replay_result_ready;              /* 1 until the app task sent it */
     volatile int ready;
 } sy_app_shared_t;
 
@@ -159,11 +174,22 @@ typedef struct {
     uint16_t telemetry_ms; /* telemetry period, 0 = off [ms] */
 } sy_app_cfg_t;
 
+/* Replayed steps: only the stabilizer task touches this. The step's input
+ * and output reuse g_ctl.input / g_ctl.out: a replay runs only while not
+ * flying, when the flight path does not need them (it refills them). */
+typedef struct {
+    sy_controller_state_t state;
+    sy_msg_replay_step_t step;
+    sy_msg_replay_result_t result;
+    int owed; /* 1: result computed, not yet posted to g_shared */
+} sy_app_replay_t;
+
 static sy_app_ctl_t g_ctl;
 static sy_app_shared_t g_shared;
 static sy_app_diag_t g_diag;
 static sy_app_timing_t g_timing;
 static sy_app_cfg_t g_cfg = {.telemetry_ms = 0};
+static sy_app_replay_t g_replay;
 
 /* ---- helpers ---- */
 
@@ -278,6 +304,79 @@ static void recordTiming(uint32_t us, uint32_t cycles)
     g_diag.cycles = cycles;
 }
 
+/* One controller step with the staged params (stabilizer task only): a
+ * changed PARAM set is tried first; if the core rejects it (on error it
+ * leaves state and out untouched) the last good set redoes the step and the
+ * PARAM targets are restored from it (syApp.paramRej). */
+static sy_status_t stepStaged(sy_controller_state_t *state, const sy_controller_input_t *in,
+                              sy_controller_output_t *out)
+{
+    sy_status_t s;
+    if (memcmp(&g_ctl.user, &g_ctl.active, sizeof(g_ctl.user)) == 0) {
+        return sy_controller_step(&g_ctl.active, state, &g_ctl.work, in, out);
+    }
+    s = sy_controller_step(&g_ctl.user, state, &g_ctl.work, in, out);
+    if (s >= 0) {
+        g_ctl.active = g_ctl.user;
+        return s;
+    }
+    g_diag.param_rej++;
+    g_ctl.user = g_ctl.active;
+    return sy_controller_step(&g_ctl.active, state, &g_ctl.work, in, out);
+}
+
+/* Post an owed replay result (zero-timeout lock; retried next tick). */
+static void replayPost(void)
+{
+    if (g_replay.owed && xSemaphoreTake(g_shared.lock, 0) == pdTRUE) {
+        g_shared.replay_result = g_replay.result;
+        g_shared.replay_result_ready = 1;
+        xSemaphoreGive(g_shared.lock);
+        g_replay.owed = 0;
+    }
+}
+
+/* Run a pending replayed step (motors stopped; see the file header). */
+static void replayTick(void)
+{
+    sy_status_t s;
+    if (g_replay.owed) {
+        replayPost();
+        return;
+    }
+    if (xSemaphoreTake(g_shared.lock, 0) != pdTRUE) {
+        return;
+    }
+    s = sy_protocol_replay_input(&g_shared.protocol, &g_shared.tracks, &g_ctl.input,
+                                 &g_replay.step);
+    xSemaphoreGive(g_shared.lock);
+    if (s == SY_ERR_COUNT) {
+        return; /* nothing pending */
+    }
+    memset(&g_replay.result, 0, sizeof(g_replay.result));
+    g_replay.result.step = g_replay.step.step;
+    if (s >= 0) {
+        if (g_replay.step.flags & SY_REPLAY_FRESH) {
+            (void)sy_controller_state_init(&g_replay.state, 0.0f);
+        }
+        const uint64_t us0 = usecTimestamp();
+        const uint32_t cyc0 = DWT->CYCCNT;
+        s = stepStaged(&g_replay.state, &g_ctl.input, &g_ctl.out);
+        const uint32_t cycles = DWT->CYCCNT - cyc0;
+        const uint64_t us = usecTimestamp() - us0;
+        g_replay.result.compute_us = (us > 65535u) ? 65535 : (int)us;
+        g_replay.result.cycles = cycles;
+        if (s >= 0) {
+            g_replay.result.qp_status = g_ctl.out.diag.qp_status;
+            g_replay.result.psi_d_rad = g_ctl.out.psi_d_rad;
+            memcpy(g_replay.result.mu_m_s2, g_ctl.out.mu_m_s2, sizeof(g_ctl.out.mu_m_s2));
+        }
+    }
+    g_replay.result.status = (s < -128) ? -128 : (int)s;
+    g_replay.owed = 1;
+    replayPost();
+}
+
 /* ---- controller (stabilizer task) ---- */
 
 void controllerOutOfTreeInit(void)
@@ -339,6 +438,9 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
         g_ctl.last_thrust_n = 0.0f;
         memset(g_ctl.last_torque_n_m, 0, sizeof(g_ctl.last_torque_n_m));
         resetControllerState(state);
+        if (g_shared.ready) {
+            replayTick(); /* replayed steps only run with the motors stopped */
+        }
         return;
     }
 
@@ -364,22 +466,7 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
         g_diag.lock_miss++;
     }
 
-    sy_status_t s;
-    if (memcmp(&g_ctl.user, &g_ctl.active, sizeof(g_ctl.user)) != 0) {
-        /* changed knobs: try them; on error the core leaves state and out
-         * untouched, so the good set can redo the step */
-        s = sy_controller_step(&g_ctl.user, &g_ctl.state, &g_ctl.work, &g_ctl.input, &g_ctl.out);
-        if (s >= 0) {
-            g_ctl.active = g_ctl.user;
-        } else {
-            g_diag.param_rej++;
-            g_ctl.user = g_ctl.active;
-            s = sy_controller_step(&g_ctl.active, &g_ctl.state, &g_ctl.work, &g_ctl.input,
-                                   &g_ctl.out);
-        }
-    } else {
-        s = sy_controller_step(&g_ctl.active, &g_ctl.state, &g_ctl.work, &g_ctl.input, &g_ctl.out);
-    }
+    const sy_status_t s = stepStaged(&g_ctl.state, &g_ctl.input, &g_ctl.out);
 
     recordTiming((uint32_t)(usecTimestamp() - us0), DWT->CYCCNT - cyc0);
     g_diag.status = s;
@@ -444,6 +531,34 @@ static void windowStats(const uint32_t *ring, uint32_t count, uint32_t *p50, uin
     *max = g_timing.scratch[n - 1];
 }
 
+/* Send a posted replay result, if any. */
+static void sendReplayResult(int *reply_seq)
+{
+    sy_message_t msg;
+    uint8_t buf[SY_APPCHANNEL_MTU];
+    int len = 0;
+    int ready = 0;
+    memset(&msg, 0, sizeof(msg));
+    if (xSemaphoreTake(g_shared.lock, SY_APP_LOCK_WAIT) != pdTRUE) {
+        return;
+    }
+    if (g_shared.replay_result_ready) {
+        msg.replay_result = g_shared.replay_result;
+        g_shared.replay_result_ready = 0;
+        ready = 1;
+    }
+    xSemaphoreGive(g_shared.lock);
+    if (!ready) {
+        return;
+    }
+    msg.type = SY_MSG_REPLAY_RESULT;
+    msg.seq = *reply_seq;
+    if (sy_protocol_encode(&msg, buf, (int)sizeof(buf), &len) == SY_OK) {
+        (void)appchannelSendDataPacket(buf, (size_t)len);
+        *reply_seq = (*reply_seq + 1) & 0xFFFF;
+    }
+}
+
 static void sendTelemetry(int *reply_seq)
 {
     sy_message_t msg;
@@ -476,7 +591,9 @@ void appMain(void)
     DEBUG_PRINT("safeyaw app ready (select with stabilizer.controller = 6)\n");
 
     while (1) {
-        size_t n = appchannelReceiveDataPacket(rx, sizeof(rx), SY_APP_RX_WAIT_MS);
+        /* replay_mode is one aligned word: a stale read only delays the switch */
+        const int wait_ms = g_shared.protocol.replay_mode ? 1 : SY_APP_RX_WAIT_MS;
+        size_t n = appchannelReceiveDataPacket(rx, sizeof(rx), wait_ms);
         if (n > 0) {
             sy_status_t s = SY_ERR_PROTOCOL;
             memset(&ack, 0, sizeof(ack));
@@ -498,6 +615,7 @@ void appMain(void)
             }
         }
 
+        sendReplayResult(&reply_seq);
         const TickType_t now = xTaskGetTickCount();
         if (g_cfg.telemetry_ms > 0 && (now - last_telemetry) >= M2T(g_cfg.telemetry_ms)) {
             last_telemetry = now;

@@ -7,6 +7,14 @@
 
 #define SY_PROTO_SATURATE (1 << 30)
 
+/* The cdef spells these sizes as literals. */
+typedef char sy_proto_check_values
+    [(sizeof(((sy_protocol_state_t *)0)->replay) == SY_REPLAY_VALUES * sizeof(float)) ? 1 : -1];
+typedef char sy_proto_check_part[(sizeof(((sy_msg_replay_state_t *)0)->value) ==
+                                  SY_REPLAY_PART_VALUES * sizeof(float))
+                                     ? 1
+                                     : -1];
+
 /* ---- little-endian byte access ---------------------------------------- */
 
 static void sy_proto_put_u16(uint8_t *p, unsigned v)
@@ -152,6 +160,41 @@ static sy_status_t sy_proto_check_ack(const sy_msg_ack_t *a)
     return SY_OK;
 }
 
+static sy_status_t sy_proto_check_replay_state(const sy_msg_replay_state_t *r)
+{
+    int k;
+    for (k = 0; k < SY_REPLAY_PART_VALUES; ++k) {
+        if (!isfinite(r->value[k])) {
+            return SY_ERR_NONFINITE;
+        }
+    }
+    if (!sy_proto_in(r->step, 0, 255) || !sy_proto_in(r->part, 0, SY_REPLAY_PARTS - 1)) {
+        return SY_ERR_RANGE;
+    }
+    return SY_OK;
+}
+
+static sy_status_t sy_proto_check_replay_step(const sy_msg_replay_step_t *r)
+{
+    if (!sy_proto_in(r->step, 0, 65535) || (r->flags & ~(SY_REPLAY_YAW_D | SY_REPLAY_FRESH)) != 0) {
+        return SY_ERR_RANGE;
+    }
+    return SY_OK;
+}
+
+static sy_status_t sy_proto_check_replay_result(const sy_msg_replay_result_t *r)
+{
+    if (!isfinite(r->psi_d_rad) || !isfinite(r->mu_m_s2[0]) || !isfinite(r->mu_m_s2[1]) ||
+        !isfinite(r->mu_m_s2[2])) {
+        return SY_ERR_NONFINITE;
+    }
+    if (!sy_proto_in(r->step, 0, 65535) || !sy_proto_in(r->status, -128, 127) ||
+        !sy_proto_in(r->qp_status, -128, 127) || !sy_proto_in(r->compute_us, 0, 65535)) {
+        return SY_ERR_RANGE;
+    }
+    return SY_OK;
+}
+
 static int sy_proto_length(int type)
 {
     switch (type) {
@@ -162,8 +205,59 @@ static int sy_proto_length(int type)
     case SY_MSG_REMOVE: return SY_PROTOCOL_LEN_REMOVE;
     case SY_MSG_ACK: return SY_PROTOCOL_LEN_ACK;
     case SY_MSG_TELEMETRY: return SY_PROTOCOL_LEN_TELEMETRY;
+    case SY_MSG_REPLAY_STATE: return SY_PROTOCOL_LEN_REPLAY_STATE;
+    case SY_MSG_REPLAY_STEP: return SY_PROTOCOL_LEN_REPLAY_STEP;
+    case SY_MSG_REPLAY_RESULT: return SY_PROTOCOL_LEN_REPLAY_RESULT;
     default: return -1;
     }
+}
+
+/* ---- replay mode ---------------------------------------------------------- */
+
+static void sy_proto_replay_leave(sy_protocol_state_t *state)
+{
+    state->replay_mode = 0;
+    state->replay_parts = 0;
+    state->replay_ready = 0;
+}
+
+/* Empty table whose update clock restarts (sy_tracks_init with its params). */
+static sy_status_t sy_proto_tracks_restart(sy_tracks_t *tracks)
+{
+    const sy_tracks_params_t params = tracks->params;
+    return sy_tracks_init(tracks, &params);
+}
+
+static sy_status_t sy_proto_replay_store(sy_protocol_state_t *state, const sy_msg_replay_state_t *r,
+                                         sy_tracks_t *tracks)
+{
+    sy_status_t st = SY_OK;
+    int k;
+    if (r->part == 0 && !(r->value[0] >= 0.0f && r->value[0] <= SY_TRACK_TIME_MAX_S)) {
+        return SY_ERR_RANGE; /* t outside the tracks' time range */
+    }
+    if (!state->replay_mode) {
+        /* the replayed time replaces the app clock: a fresh table */
+        st = sy_proto_tracks_restart(tracks);
+        if (st < 0) {
+            return st;
+        }
+        state->replay_mode = 1;
+        state->replay_parts = 0;
+        state->replay_clock_s = 0.0f;
+    }
+    if (r->step != state->replay_step) {
+        state->replay_step = r->step;
+        state->replay_parts = 0;
+    }
+    for (k = 0; k < SY_REPLAY_PART_VALUES; ++k) {
+        state->replay[SY_REPLAY_PART_VALUES * r->part + k] = r->value[k];
+    }
+    state->replay_parts |= 1 << r->part;
+    if (r->part == 0) {
+        state->replay_clock_s = r->value[0];
+    }
+    return st;
 }
 
 /* ---- public API ----------------------------------------------------------- */
@@ -177,6 +271,11 @@ sy_status_t sy_protocol_state_init(sy_protocol_state_t *state)
     state->last_seq = 0;
     state->accepted = 0;
     state->rejected = 0;
+    memset(state->replay, 0, sizeof state->replay);
+    state->replay_clock_s = 0.0f;
+    state->replay_step = 0;
+    memset(&state->replay_pending, 0, sizeof state->replay_pending);
+    sy_proto_replay_leave(state);
     return SY_OK;
 }
 
@@ -200,6 +299,9 @@ sy_status_t sy_protocol_encode(const sy_message_t *msg, uint8_t *buf, int cap, i
     case SY_MSG_REMOVE: st = sy_proto_in(msg->remove_id, 0, 65535) ? SY_OK : SY_ERR_RANGE; break;
     case SY_MSG_ACK: st = sy_proto_check_ack(&msg->ack); break;
     case SY_MSG_TELEMETRY: st = sy_proto_check_telemetry(&msg->telemetry); break;
+    case SY_MSG_REPLAY_STATE: st = sy_proto_check_replay_state(&msg->replay_state); break;
+    case SY_MSG_REPLAY_STEP: st = sy_proto_check_replay_step(&msg->replay_step); break;
+    case SY_MSG_REPLAY_RESULT: st = sy_proto_check_replay_result(&msg->replay_result); break;
     default: break;
     }
     if (st != SY_OK) {
@@ -240,6 +342,30 @@ sy_status_t sy_protocol_encode(const sy_message_t *msg, uint8_t *buf, int cap, i
         buf[25] = (uint8_t)msg->telemetry.track_count;
         sy_proto_put_u16(buf + 26, (unsigned)msg->telemetry.compute_us);
         break;
+    case SY_MSG_REPLAY_STATE:
+        buf[4] = (uint8_t)msg->replay_state.step;
+        buf[5] = (uint8_t)msg->replay_state.part;
+        for (k = 0; k < SY_REPLAY_PART_VALUES; ++k) {
+            sy_proto_put_f32(buf + 6 + 4 * k, msg->replay_state.value[k]);
+        }
+        break;
+    case SY_MSG_REPLAY_STEP:
+        sy_proto_put_u16(buf + 4, (unsigned)msg->replay_step.step);
+        buf[6] = (uint8_t)msg->replay_step.flags;
+        break;
+    case SY_MSG_REPLAY_RESULT: {
+        const sy_msg_replay_result_t *r = &msg->replay_result;
+        sy_proto_put_u16(buf + 4, (unsigned)r->step);
+        buf[6] = (uint8_t)(r->status & 0xFF);
+        buf[7] = (uint8_t)(r->qp_status & 0xFF);
+        sy_proto_put_f32(buf + 8, r->psi_d_rad);
+        for (k = 0; k < 3; ++k) {
+            sy_proto_put_f32(buf + 12 + 4 * k, r->mu_m_s2[k]);
+        }
+        sy_proto_put_u16(buf + 24, (unsigned)r->compute_us);
+        sy_proto_put_u32(buf + 26, r->cycles);
+        break;
+    }
     default: break;
     }
     *len = n;
@@ -310,10 +436,76 @@ sy_status_t sy_protocol_decode(const uint8_t *buf, int len, sy_message_t *out)
         }
         break;
     }
+    case SY_MSG_REPLAY_STATE: {
+        sy_msg_replay_state_t *r = &m.replay_state;
+        r->step = buf[4];
+        r->part = buf[5];
+        for (k = 0; k < SY_REPLAY_PART_VALUES; ++k) {
+            r->value[k] = sy_proto_get_f32(buf + 6 + 4 * k);
+        }
+        if (sy_proto_check_replay_state(r) != SY_OK) {
+            return SY_ERR_PROTOCOL;
+        }
+        break;
+    }
+    case SY_MSG_REPLAY_STEP:
+        m.replay_step.step = (int)sy_proto_get_u16(buf + 4);
+        m.replay_step.flags = buf[6];
+        if (sy_proto_check_replay_step(&m.replay_step) != SY_OK) {
+            return SY_ERR_PROTOCOL;
+        }
+        break;
+    case SY_MSG_REPLAY_RESULT: {
+        sy_msg_replay_result_t *r = &m.replay_result;
+        r->step = (int)sy_proto_get_u16(buf + 4);
+        r->status = sy_proto_get_i8(buf + 6);
+        r->qp_status = sy_proto_get_i8(buf + 7);
+        r->psi_d_rad = sy_proto_get_f32(buf + 8);
+        for (k = 0; k < 3; ++k) {
+            r->mu_m_s2[k] = sy_proto_get_f32(buf + 12 + 4 * k);
+        }
+        r->compute_us = (int)sy_proto_get_u16(buf + 24);
+        r->cycles = sy_proto_get_u32(buf + 26);
+        if (sy_proto_check_replay_result(r) != SY_OK) {
+            return SY_ERR_PROTOCOL;
+        }
+        break;
+    }
     default: break; /* CLEAR, RESET, PING: header only */
     }
     *out = m;
     return SY_OK;
+}
+
+sy_status_t sy_protocol_replay_input(sy_protocol_state_t *state, const sy_tracks_t *tracks,
+                                     sy_controller_input_t *in, sy_msg_replay_step_t *step)
+{
+    const float *v;
+    int k;
+    if (state == NULL || tracks == NULL || in == NULL || step == NULL) {
+        return SY_ERR_NULL;
+    }
+    if (!state->replay_ready) {
+        return SY_ERR_COUNT;
+    }
+    v = state->replay;
+    in->t_s = v[0];
+    for (k = 0; k < 3; ++k) {
+        in->r_m[k] = v[1 + k];
+        in->v_m_s[k] = v[4 + k];
+        in->w_rad_s[k] = v[11 + k];
+        in->r_d_m[k] = v[14 + k];
+        in->v_d_m_s[k] = v[17 + k];
+        in->a_d_m_s2[k] = v[20 + k];
+    }
+    for (k = 0; k < 4; ++k) {
+        in->q[k] = v[7 + k];
+    }
+    in->has_yaw_d = (state->replay_pending.flags & SY_REPLAY_YAW_D) ? 1 : 0;
+    in->yaw_d_rad = in->has_yaw_d ? v[23] : 0.0f;
+    *step = state->replay_pending;
+    state->replay_ready = 0;
+    return sy_tracks_predict(tracks, in->t_s, &in->obstacles);
 }
 
 /* Replay rule of protocol.h: 1 if seq may be accepted. */
@@ -345,7 +537,11 @@ sy_status_t sy_protocol_apply(sy_protocol_state_t *state, const sy_message_t *ms
         !sy_proto_in(state->last_seq, 0, 65535) ||
         (msg->type == SY_MSG_DETECTION && sy_proto_check_detection(&msg->detection, q) != SY_OK) ||
         (msg->type == SY_MSG_REMOVE && !sy_proto_in(msg->remove_id, 0, 65535)) ||
-        !(msg->type >= SY_MSG_DETECTION && msg->type <= SY_MSG_PING) ||
+        (msg->type == SY_MSG_REPLAY_STATE &&
+         sy_proto_check_replay_state(&msg->replay_state) != SY_OK) ||
+        (msg->type == SY_MSG_REPLAY_STEP &&
+         sy_proto_check_replay_step(&msg->replay_step) != SY_OK) ||
+        !(msg->type >= SY_MSG_DETECTION && msg->type <= SY_MSG_REPLAY_STEP) ||
         !sy_proto_fresh(state, msg->type, msg->seq)) {
         if (state->rejected < SY_PROTO_SATURATE) {
             state->rejected++;
@@ -363,16 +559,36 @@ sy_status_t sy_protocol_apply(sy_protocol_state_t *state, const sy_message_t *ms
         }
         d.has_velocity = msg->detection.has_velocity;
         d.radius_m = msg->detection.radius_m;
-        d.t_s = t_s - msg->detection.age_s;
+        d.t_s = (state->replay_mode ? state->replay_clock_s : t_s) - msg->detection.age_s;
         if (d.t_s < 0.0f) {
             d.t_s = 0.0f;
         }
-        st = sy_tracks_update(tracks, &d, t_s);
+        st = sy_tracks_update(tracks, &d, state->replay_mode ? state->replay_clock_s : t_s);
         break;
     }
-    case SY_MSG_CLEAR:
-    case SY_MSG_RESET: st = sy_tracks_clear(tracks); break;
+    case SY_MSG_CLEAR: st = sy_tracks_clear(tracks); break;
+    case SY_MSG_RESET:
+        if (state->replay_mode) {
+            /* back to the app clock: a fresh table (its clock restarts) */
+            sy_proto_replay_leave(state);
+            st = sy_proto_tracks_restart(tracks);
+        } else {
+            st = sy_tracks_clear(tracks);
+        }
+        break;
     case SY_MSG_REMOVE: st = sy_tracks_remove(tracks, msg->remove_id); break;
+    case SY_MSG_REPLAY_STATE: st = sy_proto_replay_store(state, &msg->replay_state, tracks); break;
+    case SY_MSG_REPLAY_STEP: {
+        const sy_msg_replay_step_t *r = &msg->replay_step;
+        if (!state->replay_mode || state->replay_parts != (1 << SY_REPLAY_PARTS) - 1 ||
+            (r->step & 0xFF) != state->replay_step) {
+            st = SY_ERR_COUNT; /* parts missing for this step */
+        } else {
+            state->replay_pending = *r;
+            state->replay_ready = 1;
+        }
+        break;
+    }
     default: break; /* PING */
     }
     state->synced = 1;

@@ -27,11 +27,17 @@ What it is not (say so when quoting results)
 --------------------------------------------
 - No plant and no estimator: the pose is scripted (:class:`ScriptedFlight`, by
   default a hover at (0, 0, 1) m, yaw 0) and the commander's setpoint is that pose.
-  The controller runs while ``stabilizer.controller`` is 6 (the app's controller
-  selected), as on the Crazyflie; its torques go nowhere.
+  The controller runs while ``stabilizer.controller`` selects the app's controller,
+  as on the Crazyflie: 6, or 0 (auto-select, which a firmware built with
+  ``CONFIG_CONTROLLER_OOT`` resolves to the out-of-tree controller); its torques go
+  nowhere.
 - Both firmware tasks run in one thread, so the sharing is race-free by construction
   and ``syApp.lockMiss`` stays 0; compute times are host microseconds, and the DWT
   cycle logs (``syTime.cyc*``) are 0 (no cycle counter on the host).
+- Replay (hardware in the loop, ``hil/``): as in the adapter, a REPLAY_STEP runs in
+  the next 500 Hz tick while the motors are stopped (``ScriptedFlight(flying=False)``)
+  on a separate replay controller state with the active params, and its
+  REPLAY_RESULT goes back over the app channel.
 - ``with_app=False`` is a Crazyflie without the app: no ``sy*`` params or logs, app
   channel packets dropped, so the tools' "app not flashed" errors can be tested.
 
@@ -59,7 +65,9 @@ from safeyaw.cf.names import (
     FIRMWARE_LOGS,
     FIRMWARE_PARAMS,
     Entry,
+    resolve,
 )
+from safeyaw.cf.protocol import REPLAY_FRESH
 
 __all__ = ["FakeApp", "FakeCrazyflie", "ScriptedFlight"]
 
@@ -99,12 +107,14 @@ class ScriptedFlight:
     ``position_fn(t) -> (x, y, z)`` [m] (velocity by a central difference).
 
     The setpoint the fake's commander streams is this pose (position mode, no yaw
-    setpoint), so the controller sees zero tracking error.
+    setpoint), so the controller sees zero tracking error. ``flying=False``: on the
+    ground with no setpoint (the motors stopped), where the app runs replayed steps.
     """
 
     position_m: tuple[float, float, float] = (0.0, 0.0, 1.0)
     yaw_rad: float = 0.0
     position_fn: Callable[[float], tuple[float, float, float]] | None = None
+    flying: bool = True
 
     def pose(self, t_s: float) -> tuple[list[float], list[float]]:
         """Position [m] and velocity [m/s] at ``t_s``."""
@@ -137,23 +147,13 @@ class _Namespace:
     """Attribute holder for the adapter's statics (``g_ctl``, ``g_cfg``, ...)."""
 
 
-def _resolve(root: dict[str, object], address: str) -> tuple[object, str | int]:
-    """(container, key) of an adapter address such as ``g_ctl.user.h_diag[0]``."""
-    parts = address.replace("]", "").replace("[", ".").split(".")
-    obj = root[parts[0]]
-    for part in parts[1:-1]:
-        obj = obj[int(part)] if part.isdigit() else getattr(obj, part)  # type: ignore[index]
-    last = parts[-1]
-    return obj, int(last) if last.isdigit() else last
-
-
 class _Var:
     """A param or log entry bound to its storage."""
 
     def __init__(self, entry: Entry, root: dict[str, object]) -> None:
         self.entry = entry
         self.type_id, self.fmt = _TYPES[entry.ctype]
-        self._obj, self._key = _resolve(root, entry.address)
+        self._obj, self._key = resolve(root, entry.address)
 
     def get(self) -> float | int:
         if isinstance(self._key, int):
@@ -187,13 +187,16 @@ class FakeApp:
     ----------
     flight : ScriptedFlight, optional
         The scripted pose and setpoint.
+    installed : bool
+        False: the firmware has no app (auto-select picks the PID controller).
     """
 
-    def __init__(self, flight: ScriptedFlight | None = None) -> None:
+    def __init__(self, flight: ScriptedFlight | None = None, installed: bool = True) -> None:
         from safeyaw.core._ffi import ffi, lib
 
         self._ffi, self._lib = ffi, lib
         self.flight = ScriptedFlight() if flight is None else flight
+        self.installed = installed
         ctl = _Namespace()
         # keep the owning pointers: the [0] structs are what the PARAM addresses name
         ctl.user_p = ffi.new("sy_controller_params_t *", lib.sy_controller_params_default())
@@ -223,6 +226,9 @@ class FakeApp:
         self._timing_us: list[int] = []
         self._timing_cycles: list[int] = []
         self._timing_count = 0
+        self.replay_state = ffi.new("sy_controller_state_t *")
+        self._replay_step = ffi.new("sy_msg_replay_step_t *")
+        self._replay_results: list[object] = []  # posted, not yet sent
         self._reset_state(0.0)
         self.roots = {
             "g_ctl": ctl,
@@ -277,6 +283,21 @@ class FakeApp:
             self._reply_seq = (self._reply_seq + 1) & 0xFFFF
         return data
 
+    def replay_result_packets(self) -> list[bytes]:
+        """The posted REPLAY_RESULT packets (``sendReplayResult``)."""
+        out = []
+        for result in self._replay_results:
+            msg = self._ffi.new("sy_message_t *")
+            msg.type = self._lib.SY_MSG_REPLAY_RESULT
+            msg.seq = self._reply_seq
+            msg.replay_result = result
+            data = self._encode(msg)
+            if data is not None:
+                out.append(data)
+                self._reply_seq = (self._reply_seq + 1) & 0xFFFF
+        self._replay_results.clear()
+        return out
+
     def update_stats(self) -> None:
         """p50 / p99 / max of the timing window (``windowStats``)."""
         for ring, prefix in ((self._timing_us, "us"), (self._timing_cycles, "cyc")):
@@ -297,8 +318,13 @@ class FakeApp:
         fw = self.firmware
         fw.x_m, fw.y_m, fw.z_m = r
         fw.yaw_deg = math.degrees(self.flight.yaw_rad)
-        if int(fw.controller) != CONTROLLER_OOT:
+        if not self.installed or int(fw.controller) not in (0, CONTROLLER_OOT):
             self._running = False
+            return
+        if not self.flight.flying:  # no setpoint: motors stopped, fresh state
+            self._running = False
+            self._reset_state(self.flight.yaw_rad)
+            self._replay_tick()
             return
         diag.acc_z_m_s2 = G_M_S2  # hover: the body z specific force is 1 g
         inp = ctl.input
@@ -319,18 +345,7 @@ class FakeApp:
         tel.delta, tel.min_h_m_s2 = diag.delta, diag.min_h_m_s2
         tel.qp_status, tel.track_count = diag.qp_status, diag.n_tracks
         tel.compute_us = min(diag.us, 65535)
-        user, active, size = ctl.user_p, ctl.active_p, ffi.sizeof(ctl.user)
-        if ffi.buffer(user)[:] != ffi.buffer(active)[:]:
-            # changed knobs: try them, else step with the last good set and revert
-            s = lib.sy_controller_step(user, ctl.state, ctl.work, inp, ctl.out)
-            if s >= 0:
-                ffi.memmove(active, user, size)
-            else:
-                diag.param_rej += 1
-                ffi.memmove(user, active, size)
-                s = lib.sy_controller_step(active, ctl.state, ctl.work, inp, ctl.out)
-        else:
-            s = lib.sy_controller_step(active, ctl.state, ctl.work, inp, ctl.out)
+        s = self._step_staged(ctl.state, inp, ctl.out)
         us = (time.perf_counter_ns() - t0) // 1000
         self._record_timing(int(us), 0)
         diag.status = s
@@ -343,6 +358,45 @@ class FakeApp:
             diag.qp_iterations, diag.n_tracks = o.diag.qp_iterations, o.diag.n_obstacles
         else:
             diag.step_err += 1
+
+    def _step_staged(self, state: object, inp: object, out: object) -> int:
+        """``stepStaged``: a changed knob set is tried first; if the core refuses it the
+        last good set redoes the step and the PARAM targets are restored."""
+        ffi, lib, ctl = self._ffi, self._lib, self.ctl
+        user, active, size = ctl.user_p, ctl.active_p, ffi.sizeof(ctl.user)
+        if ffi.buffer(user)[:] == ffi.buffer(active)[:]:
+            return lib.sy_controller_step(active, state, ctl.work, inp, out)
+        s = lib.sy_controller_step(user, state, ctl.work, inp, out)
+        if s >= 0:
+            ffi.memmove(active, user, size)
+            return s
+        self.diag.param_rej += 1
+        ffi.memmove(user, active, size)
+        return lib.sy_controller_step(active, state, ctl.work, inp, out)
+
+    def _replay_tick(self) -> None:
+        """``replayTick``: run a pending replayed step on the flight's input/output
+        structs (unused while not flying); one thread, so the post never waits."""
+        ffi, lib = self._ffi, self._lib
+        step = self._replay_step
+        s = lib.sy_protocol_replay_input(self.protocol, self.tracks, self.ctl.input, step)
+        if s == lib.SY_ERR_COUNT:
+            return
+        result = ffi.new("sy_msg_replay_result_t *")
+        result.step = step.step
+        if s >= 0:
+            if step.flags & REPLAY_FRESH:
+                lib.sy_controller_state_init(self.replay_state, 0.0)
+            t0 = time.perf_counter_ns()
+            s = self._step_staged(self.replay_state, self.ctl.input, self.ctl.out)
+            result.compute_us = min((time.perf_counter_ns() - t0) // 1000, 65535)
+            if s >= 0:
+                out = self.ctl.out
+                result.qp_status = out.diag.qp_status
+                result.psi_d_rad = out.psi_d_rad
+                result.mu_m_s2 = list(out.mu_m_s2)
+        result.status = max(s, -128)
+        self._replay_results.append(result[0])
 
     def _record_timing(self, us: int, cycles: int) -> None:
         if len(self._timing_us) < TIMING_WINDOW:
@@ -384,7 +438,7 @@ class FakeCrazyflie:
         host: str = "127.0.0.1",
     ) -> None:
         self.with_app = with_app
-        self.app = FakeApp(flight)
+        self.app = FakeApp(flight, installed=with_app)
         roots = self.app.roots
         params = (APP_PARAMS if with_app else ()) + FIRMWARE_PARAMS
         logs = (APP_LOGS if with_app else ()) + FIRMWARE_LOGS
@@ -453,6 +507,8 @@ class FakeCrazyflie:
             if now >= next_step:
                 self.app.controller_tick(now)
                 next_step = max(next_step + dt_step, now - dt_step)
+                for packet in self.app.replay_result_packets():
+                    self._send(PORT_PLATFORM, APP_CHANNEL, packet)
             if now >= next_stats:
                 self.app.update_stats()
                 next_stats = now + STATS_PERIOD_S
@@ -612,8 +668,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-app", action="store_true", help="a Crazyflie without the safeyaw app")
     p.add_argument("--hover", type=float, nargs=3, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"))
     p.add_argument("--yaw-deg", type=float, default=0.0)
+    p.add_argument("--on-ground", action="store_true", help="motors stopped: replays run")
     args = p.parse_args(argv)
-    flight = ScriptedFlight(tuple(args.hover), math.radians(args.yaw_deg))
+    flight = ScriptedFlight(
+        tuple(args.hover), math.radians(args.yaw_deg), flying=not args.on_ground
+    )
     with FakeCrazyflie(args.port, with_app=not args.no_app, flight=flight) as fake:
         print(f"fake Crazyflie at {fake.uri} (app: {not args.no_app}); Ctrl-C to stop")
         try:

@@ -21,6 +21,8 @@ __all__ = [
     "POSE_LOGS",
     "Entry",
     "full_name",
+    "read",
+    "resolve",
 ]
 
 #: ``stabilizer.controller`` value that selects ``controllerOutOfTree`` (the app).
@@ -39,6 +41,23 @@ class Entry(NamedTuple):
 def full_name(entry: Entry) -> str:
     """``group.name`` as cflib spells it."""
     return f"{entry.group}.{entry.name}"
+
+
+def resolve(root: dict[str, object], address: str) -> tuple[object, str | int]:
+    """(container, key) of an adapter address such as ``g_ctl.user.h_diag[0]`` in
+    ``root`` (name of the static -> object with the same fields, e.g. cffi structs)."""
+    parts = address.replace("]", "").replace("[", ".").split(".")
+    obj = root[parts[0]]
+    for part in parts[1:-1]:
+        obj = obj[int(part)] if part.isdigit() else getattr(obj, part)  # type: ignore[index]
+    last = parts[-1]
+    return obj, int(last) if last.isdigit() else last
+
+
+def read(root: dict[str, object], address: str) -> object:
+    """The value at an adapter address (see :func:`resolve`)."""
+    obj, key = resolve(root, address)
+    return obj[key] if isinstance(key, int) else getattr(obj, key)  # type: ignore[index]
 
 
 def _entries(kind: str, group: str, rows: list[tuple[str, str, str]]) -> list[Entry]:

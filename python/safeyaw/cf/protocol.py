@@ -21,6 +21,11 @@ silently, so :func:`encode` refuses them). Every packet starts with
 | 0x03 | RESET (host → app, 4 B) | | | remove every track, resync seq |
 | 0x04 | REMOVE (host → app, 6 B) | 4 | id | u16 |
 | 0x05 | PING (host → app, 4 B) | | | no effect, answered by an ACK |
+| 0x06 | REPLAY_STATE (host → app, 30 B) | 4 | step | u8, low 8 bits of the replay step |
+|      | | 5 | part | u8, 0-3 |
+|      | | 6 | values | 6 × f32: replay vector entries 6·part … 6·part + 5, finite |
+| 0x07 | REPLAY_STEP (host → app, 7 B) | 4 | step | u16 |
+|      | | 6 | flags | u8: bit 0 entry 23 is the setpoint yaw, bit 1 fresh controller state |
 | 0x81 | ACK (app → host, 11 B) | 4 | acked seq | u16, 0 if the packet had none |
 |      | | 6 | last seq | u16, last accepted host seq |
 |      | | 8 | status | i8, ``sy_status_t`` of the packet |
@@ -34,6 +39,22 @@ silently, so :func:`encode` refuses them). Every packet starts with
 |      | | 24 | QP status | i8, ``sy_status_t`` |
 |      | | 25 | track count | u8, ≤ 32 |
 |      | | 26 | compute time | u16 [µs], last controller step |
+| 0x83 | REPLAY_RESULT (app → host, 30 B) | 4 | step | u16, the step answered |
+|      | | 6 | status | i8, ``sy_status_t`` of the controller step |
+|      | | 7 | QP status | i8, ``sy_status_t`` |
+|      | | 8 | ψ_d | f32 [rad] |
+|      | | 12 | μ x, y, z | 3 × f32 [m/s²] |
+|      | | 24 | compute time | u16 [µs] |
+|      | | 26 | compute cycles | u32 [DWT cycles], 0 without a cycle counter |
+
+Replay vector (24 × f32, world frame, SI): 0 t [s] (≥ 0), 1-3 r [m], 4-6 v [m/s],
+7-10 q [w, x, y, z], 11-13 body rates [rad/s], 14-16 r_d [m], 17-19 v_d [m/s],
+20-22 a_d [m/s²], 23 setpoint yaw [rad]. The first REPLAY_STATE after boot or RESET
+enters replay mode and restarts the track table; in replay mode detections are
+stamped on the replay clock (t of the latest part 0) instead of the app's clock; a
+RESET leaves it. A REPLAY_STEP runs one controller step (answered with a
+REPLAY_RESULT) on the four parts of its step; with a part missing it is refused
+with ``ERR_COUNT`` in the ACK.
 
 Rules:
 
@@ -75,12 +96,16 @@ __all__ = [
     "Ping",
     "ProtocolError",
     "Remove",
+    "ReplayResult",
+    "ReplayState",
+    "ReplayStep",
     "Reset",
     "SequenceCounter",
     "Telemetry",
     "decode",
     "encode",
     "is_fresh",
+    "replay_states",
 ]
 
 MTU = 30  #: SY_APPCHANNEL_MTU [bytes]
@@ -91,13 +116,20 @@ MAX_TRACKS = 32  #: SY_MAX_OBSTACLES
 FLT_MAX = 3.4028234663852886e38
 
 T_DETECTION, T_CLEAR, T_RESET, T_REMOVE, T_PING = 0x01, 0x02, 0x03, 0x04, 0x05
-T_ACK, T_TELEMETRY = 0x81, 0x82
+T_REPLAY_STATE, T_REPLAY_STEP = 0x06, 0x07
+T_ACK, T_TELEMETRY, T_REPLAY_RESULT = 0x81, 0x82, 0x83
+REPLAY_PARTS, REPLAY_PART_VALUES = 4, 6
+REPLAY_VALUES = REPLAY_PARTS * REPLAY_PART_VALUES  #: SY_REPLAY_VALUES
+REPLAY_YAW_D, REPLAY_FRESH = 1, 2  #: REPLAY_STEP flags
 
 _HEADER = struct.Struct("<BBH")
 _DETECTION = struct.Struct("<BBHHB3f3hHH")
 _REMOVE = struct.Struct("<BBHH")
 _ACK = struct.Struct("<BBHHHbBB")
 _TELEMETRY = struct.Struct("<BBHI4fbBH")
+_REPLAY_STATE = struct.Struct("<BBHBB6f")
+_REPLAY_STEP = struct.Struct("<BBHHB")
+_REPLAY_RESULT = struct.Struct("<BBHHbb4fHI")
 
 
 class ProtocolError(ValueError):
@@ -244,7 +276,68 @@ class Telemetry:
     compute_us: int
 
 
-Message = Detection | Clear | Reset | Remove | Ping | Ack | Telemetry
+@dataclass(frozen=True)
+class ReplayState:
+    """Host → app: entries ``6 part .. 6 part + 5`` of the replay vector of step
+    ``step`` (low 8 bits are sent); ``values`` are 6 finite numbers (float32)."""
+
+    seq: int
+    step: int
+    part: int
+    values: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ReplayStep:
+    """Host → app: run the replayed step ``step`` (u16); ``has_yaw_d``: entry 23 is the
+    setpoint yaw; ``fresh``: start from a fresh controller state (the first step)."""
+
+    seq: int
+    step: int
+    has_yaw_d: bool = False
+    fresh: bool = False
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """App → host: the result of a replayed step: ``status`` and ``qp_status``
+    (``sy_status_t``), ``psi_d_rad`` [rad], ``mu_m_s2`` (3,) [m/s²], ``compute_us``
+    [µs], ``cycles`` [DWT cycles, 0 without a counter]."""
+
+    seq: int
+    step: int
+    status: int
+    qp_status: int
+    psi_d_rad: float
+    mu_m_s2: tuple[float, float, float]
+    compute_us: int
+    cycles: int
+
+
+Message = (
+    Detection
+    | Clear
+    | Reset
+    | Remove
+    | Ping
+    | Ack
+    | Telemetry
+    | ReplayState
+    | ReplayStep
+    | ReplayResult
+)
+_TYPES = (
+    Detection,
+    Clear,
+    Reset,
+    Remove,
+    Ping,
+    Ack,
+    Telemetry,
+    ReplayState,
+    ReplayStep,
+    ReplayResult,
+)
 
 _EMPTY = {Clear: T_CLEAR, Reset: T_RESET, Ping: T_PING}
 
@@ -264,7 +357,7 @@ def _vec3(name: str, values: object) -> tuple[float, float, float]:
 def encode(msg: Message) -> bytes:
     """Serialise one message (any type); ValueError naming the field outside its
     encoding, and a refusal of anything longer than :data:`MTU`."""
-    if not isinstance(msg, (Detection, Clear, Reset, Remove, Ping, Ack, Telemetry)):
+    if not isinstance(msg, _TYPES):
         raise ValueError(f"msg must be a protocol message, got {type(msg).__name__}")
     seq = _int("seq", msg.seq, 0, 65535)
     if isinstance(msg, Detection):
@@ -308,8 +401,37 @@ def encode(msg: Message) -> bytes:
             _int("track_count", msg.track_count, 0, MAX_TRACKS),
             _int("compute_us", msg.compute_us, 0, 65535),
         )
-    else:
-        raise ValueError(f"msg must be a protocol message, got {type(msg).__name__}")
+    elif isinstance(msg, ReplayState):
+        values = [_f32(_finite("values", v), "values") for v in msg.values]
+        if len(values) != REPLAY_PART_VALUES:
+            raise ValueError(f"values must have {REPLAY_PART_VALUES} entries, got {len(values)}")
+        out = _REPLAY_STATE.pack(
+            VERSION,
+            T_REPLAY_STATE,
+            seq,
+            _int("step", msg.step, 0, 65535) & 0xFF,
+            _int("part", msg.part, 0, REPLAY_PARTS - 1),
+            *values,
+        )
+    elif isinstance(msg, ReplayStep):
+        flags = (REPLAY_YAW_D if msg.has_yaw_d else 0) | (REPLAY_FRESH if msg.fresh else 0)
+        out = _REPLAY_STEP.pack(
+            VERSION, T_REPLAY_STEP, seq, _int("step", msg.step, 0, 65535), flags
+        )
+    else:  # ReplayResult
+        floats = [_f32(_finite("psi_d_rad", msg.psi_d_rad), "psi_d_rad")]
+        floats += [_f32(v, "mu_m_s2") for v in _vec3("mu_m_s2", msg.mu_m_s2)]
+        out = _REPLAY_RESULT.pack(
+            VERSION,
+            T_REPLAY_RESULT,
+            seq,
+            _int("step", msg.step, 0, 65535),
+            _int("status", msg.status, -128, 127),
+            _int("qp_status", msg.qp_status, -128, 127),
+            *floats,
+            _int("compute_us", msg.compute_us, 0, 65535),
+            _int("cycles", msg.cycles, 0, 2**32 - 1),
+        )
     return _check_mtu(out)
 
 
@@ -329,6 +451,9 @@ _LENGTHS = {
     T_PING: HEADER_LEN,
     T_ACK: _ACK.size,
     T_TELEMETRY: _TELEMETRY.size,
+    T_REPLAY_STATE: _REPLAY_STATE.size,
+    T_REPLAY_STEP: _REPLAY_STEP.size,
+    T_REPLAY_RESULT: _REPLAY_RESULT.size,
 }
 
 
@@ -375,12 +500,40 @@ def decode(packet: bytes) -> Message:
         if flags & ~1 or count > MAX_TRACKS:
             raise ProtocolError("ack flags or track count outside the format")
         return Ack(seq, acked, last, status, count, bool(flags))
+    if kind == T_REPLAY_STATE:
+        _, _, _, step, part, *values = _REPLAY_STATE.unpack(data)
+        if part >= REPLAY_PARTS or not all(math.isfinite(v) for v in values):
+            raise ProtocolError("replay part outside [0, 3] or a non-finite value")
+        return ReplayState(seq, step, part, tuple(values))
+    if kind == T_REPLAY_STEP:
+        _, _, _, step, flags = _REPLAY_STEP.unpack(data)
+        if flags & ~(REPLAY_YAW_D | REPLAY_FRESH):
+            raise ProtocolError(f"reserved replay step flag bits 0x{flags:02x}")
+        return ReplayStep(seq, step, bool(flags & REPLAY_YAW_D), bool(flags & REPLAY_FRESH))
+    if kind == T_REPLAY_RESULT:
+        _, _, _, step, status, qp, psi, mx, my, mz, compute, cycles = _REPLAY_RESULT.unpack(data)
+        if not all(math.isfinite(v) for v in (psi, mx, my, mz)):
+            raise ProtocolError("non-finite replay result")
+        return ReplayResult(seq, step, status, qp, psi, (mx, my, mz), compute, cycles)
     _, _, _, time_us, psi, gmax, delta, min_h, qp, count, compute = _TELEMETRY.unpack(data)
     if not all(math.isfinite(v) for v in (psi, gmax, delta, min_h)):
         raise ProtocolError("non-finite telemetry value")
     if count > MAX_TRACKS:
         raise ProtocolError(f"track count {count} above {MAX_TRACKS}")
     return Telemetry(seq, time_us, psi, gmax, delta, min_h, qp, count, compute)
+
+
+def replay_states(seq: SequenceCounter, step: int, vector: object) -> list[ReplayState]:
+    """The four REPLAY_STATE messages of one replay vector (24 numbers), with
+    consecutive sequence numbers from ``seq``."""
+    values = [float(v) for v in vector]  # type: ignore[attr-defined]
+    if len(values) != REPLAY_VALUES:
+        raise ValueError(f"vector must have {REPLAY_VALUES} entries, got {len(values)}")
+    n = REPLAY_PART_VALUES
+    return [
+        ReplayState(seq.next(), step, part, tuple(values[n * part : n * part + n]))
+        for part in range(REPLAY_PARTS)
+    ]
 
 
 def is_fresh(last_seq: int | None, seq: int, reset: bool = False) -> bool:

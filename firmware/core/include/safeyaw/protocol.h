@@ -20,6 +20,17 @@
  *        number (see the replay rule).
  *   0x04 REMOVE     6 B: u16 id.
  *   0x05 PING       4 B: no effect; the app answers with an ACK.
+ *   0x06 REPLAY_STATE 30 B: u8 step (low 8 bits of the replay step), u8 part
+ *        in [0, 3], f32 x6: values 6 part .. 6 part + 5 of the replay vector
+ *        (finite). Replay vector (SY_REPLAY_VALUES = 24, world frame, SI):
+ *        0 t [s] (>= 0), 1-3 r [m], 4-6 v [m/s], 7-10 q [w, x, y, z], 11-13
+ *        body rates [rad/s], 14-16 r_d [m], 17-19 v_d [m/s], 20-22 a_d
+ *        [m/s^2], 23 setpoint yaw [rad] (used iff the step's bit 0).
+ *   0x07 REPLAY_STEP  7 B: u16 step, u8 flags (bit 0: value 23 is the setpoint
+ *        yaw; bit 1: fresh controller state, the first step of a replay;
+ *        bits 2-7 zero). Runs one controller step on the four parts of this
+ *        step (low 8 bits) and the tracks; the app answers with a
+ *        REPLAY_RESULT.
  * App -> host:
  *   0x81 ACK       11 B: u16 acked_seq (the answered packet's seq, 0 if it had
  *        none), u16 last_seq (last accepted host seq), i8 status (sy_status_t
@@ -29,6 +40,19 @@
  *        f32 Gamma_max, f32 delta (CLF slack), f32 min h [m/s^2] (FLT_MAX with
  *        no obstacle), i8 QP status (sy_status_t), u8 track count,
  *        u16 compute time of the last step [us].
+ *   0x83 REPLAY_RESULT 30 B: u16 step, i8 step status (sy_status_t of
+ *        sy_controller_step, or of the track prediction when that failed),
+ *        i8 QP status, f32 psi_d [rad], f32 x3 mu [m/s^2], u16 compute time
+ *        [us], u32 compute time [DWT cycles] (0 where there is no counter).
+ *
+ * Replay (hardware in the loop): the first REPLAY_STATE after boot or RESET
+ * enters replay mode and re-initialises the track table (its clock restarts
+ * with the replayed time); in replay mode detections are stamped on the replay
+ * clock (the t of the latest part 0) instead of the app's clock. A RESET
+ * leaves replay mode and re-initialises the table again. A REPLAY_STEP whose
+ * four parts have not all arrived for its step is refused with SY_ERR_COUNT
+ * (a table-like error: the seq is consumed). The controller side takes the
+ * pending step with sy_protocol_replay_input.
  *
  * Decoding (sy_protocol_decode) rejects with SY_ERR_PROTOCOL, output
  * untouched: len outside [4, 30], a version other than 1, an unknown type, a
@@ -62,6 +86,7 @@
 #include <stdint.h>
 
 #include "safeyaw/config.h"
+#include "safeyaw/controller.h"
 #include "safeyaw/status.h"
 #include "safeyaw/tracks.h"
 
@@ -73,16 +98,27 @@
 #define SY_PROTOCOL_LEN_REMOVE    6
 #define SY_PROTOCOL_LEN_ACK       11
 #define SY_PROTOCOL_LEN_TELEMETRY 28
+#define SY_PROTOCOL_LEN_REPLAY_STATE  30
+#define SY_PROTOCOL_LEN_REPLAY_STEP   7
+#define SY_PROTOCOL_LEN_REPLAY_RESULT 30
+#define SY_REPLAY_PARTS               4  /* REPLAY_STATE parts per step */
+#define SY_REPLAY_PART_VALUES         6  /* f32 values per part */
+#define SY_REPLAY_VALUES              24 /* SY_REPLAY_PARTS * SY_REPLAY_PART_VALUES */
+#define SY_REPLAY_YAW_D               1  /* REPLAY_STEP flag: value 23 is the setpoint yaw */
+#define SY_REPLAY_FRESH               2  /* REPLAY_STEP flag: fresh controller state */
 
 /* SY_CDEF_BEGIN */
 typedef enum {
-    SY_MSG_DETECTION = 1,  /* host -> app: one obstacle detection */
-    SY_MSG_CLEAR = 2,      /* host -> app: remove every track */
-    SY_MSG_RESET = 3,      /* host -> app: clear and resynchronise seq */
-    SY_MSG_REMOVE = 4,     /* host -> app: remove one id */
-    SY_MSG_PING = 5,       /* host -> app: no effect, answered by an ACK */
-    SY_MSG_ACK = 129,      /* app -> host: result of one packet */
-    SY_MSG_TELEMETRY = 130 /* app -> host: fast controller telemetry */
+    SY_MSG_DETECTION = 1,      /* host -> app: one obstacle detection */
+    SY_MSG_CLEAR = 2,          /* host -> app: remove every track */
+    SY_MSG_RESET = 3,          /* host -> app: clear and resynchronise seq */
+    SY_MSG_REMOVE = 4,         /* host -> app: remove one id */
+    SY_MSG_PING = 5,           /* host -> app: no effect, answered by an ACK */
+    SY_MSG_REPLAY_STATE = 6,   /* host -> app: one part of a replayed state */
+    SY_MSG_REPLAY_STEP = 7,    /* host -> app: run one replayed controller step */
+    SY_MSG_ACK = 129,          /* app -> host: result of one packet */
+    SY_MSG_TELEMETRY = 130,    /* app -> host: fast controller telemetry */
+    SY_MSG_REPLAY_RESULT = 131 /* app -> host: result of a replayed step */
 } sy_msg_type_t;
 
 typedef struct {
@@ -113,23 +149,54 @@ typedef struct {
     int compute_us;   /* compute time of the step, [0, 65535] [us] */
 } sy_msg_telemetry_t;
 
+typedef struct {
+    int step;       /* low 8 bits of the replay step, [0, 255] [-] */
+    int part;       /* [0, SY_REPLAY_PARTS) [-] */
+    float value[6]; /* SY_REPLAY_PART_VALUES values of the replay vector, finite */
+} sy_msg_replay_state_t;
+
+typedef struct {
+    int step;  /* replay step, [0, 65535] [-] */
+    int flags; /* SY_REPLAY_YAW_D | SY_REPLAY_FRESH bits [-] */
+} sy_msg_replay_step_t;
+
+typedef struct {
+    int step;         /* step answered, [0, 65535] [-] */
+    int status;       /* sy_status_t of the step, [-128, 127] [-] */
+    int qp_status;    /* sy_status_t of the QP, [-128, 127] [-] */
+    float psi_d_rad;  /* desired yaw psi_d [rad] */
+    float mu_m_s2[3]; /* filtered virtual acceleration mu [m/s^2] */
+    int compute_us;   /* compute time of the step, [0, 65535] [us] */
+    uint32_t cycles;  /* compute time in DWT cycles, 0 without a counter [-] */
+} sy_msg_replay_result_t;
+
 /* One decoded packet. Only the member of its type is meaningful. */
 typedef struct {
-    int version;                  /* SY_PROTOCOL_VERSION [-] */
-    int type;                     /* sy_msg_type_t [-] */
-    int seq;                      /* sender's sequence number, [0, 65535] [-] */
-    sy_msg_detection_t detection; /* SY_MSG_DETECTION */
-    int remove_id;                /* SY_MSG_REMOVE: id, [0, 65535] [-] */
-    sy_msg_ack_t ack;             /* SY_MSG_ACK */
-    sy_msg_telemetry_t telemetry; /* SY_MSG_TELEMETRY */
+    int version;                          /* SY_PROTOCOL_VERSION [-] */
+    int type;                             /* sy_msg_type_t [-] */
+    int seq;                              /* sender's sequence number, [0, 65535] [-] */
+    sy_msg_detection_t detection;         /* SY_MSG_DETECTION */
+    int remove_id;                        /* SY_MSG_REMOVE: id, [0, 65535] [-] */
+    sy_msg_ack_t ack;                     /* SY_MSG_ACK */
+    sy_msg_telemetry_t telemetry;         /* SY_MSG_TELEMETRY */
+    sy_msg_replay_state_t replay_state;   /* SY_MSG_REPLAY_STATE */
+    sy_msg_replay_step_t replay_step;     /* SY_MSG_REPLAY_STEP */
+    sy_msg_replay_result_t replay_result; /* SY_MSG_REPLAY_RESULT */
 } sy_message_t;
 
 /* Receiver state of the replay rule (one per link). */
 typedef struct {
-    int synced;   /* 1 once a packet was accepted [-] */
-    int last_seq; /* last accepted seq, [0, 65535] [-] */
-    int accepted; /* packets accepted (saturates at 2^30) [-] */
-    int rejected; /* packets rejected as malformed or replayed (saturates) [-] */
+    int synced;           /* 1 once a packet was accepted [-] */
+    int last_seq;         /* last accepted seq, [0, 65535] [-] */
+    int accepted;         /* packets accepted (saturates at 2^30) [-] */
+    int rejected;         /* packets rejected as malformed or replayed (saturates) [-] */
+    int replay_mode;      /* 1 from the first REPLAY_STATE to a RESET [-] */
+    float replay_clock_s; /* t of the latest part 0: the detections' clock [s] */
+    int replay_step;      /* step (low 8 bits) the stored parts belong to [-] */
+    int replay_parts;     /* bit mask of the parts stored for replay_step [-] */
+    float replay[24];     /* the replay vector (SY_REPLAY_VALUES, layout above) */
+    int replay_ready;     /* 1: a REPLAY_STEP waits for sy_protocol_replay_input [-] */
+    sy_msg_replay_step_t replay_pending; /* that step and its flags */
 } sy_protocol_state_t;
 
 /* Fresh state: the next packet's seq is accepted whatever it is. */
@@ -157,6 +224,14 @@ sy_status_t sy_protocol_apply(sy_protocol_state_t *state, const sy_message_t *ms
  * carries the same status. */
 sy_status_t sy_protocol_handle(sy_protocol_state_t *state, const uint8_t *buf, int len,
                                sy_tracks_t *tracks, float t_s, int reply_seq, sy_message_t *ack);
+/* Take the pending replay step (the controller's side): fill *in from the
+ * replay vector (has_yaw_d from the step's flag, yaw 0 otherwise) with the
+ * tracks predicted to its t into in->obstacles, copy the step and its flags
+ * to *step, and clear the pending flag. SY_ERR_COUNT when no step is pending
+ * (nothing touched); SY_ERR_NULL; otherwise what sy_tracks_predict returned
+ * (the step is taken either way). */
+sy_status_t sy_protocol_replay_input(sy_protocol_state_t *state, const sy_tracks_t *tracks,
+                                     sy_controller_input_t *in, sy_msg_replay_step_t *step);
 /* SY_CDEF_END */
 
 #endif /* SAFEYAW_PROTOCOL_H */

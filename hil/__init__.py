@@ -1,0 +1,1 @@
+"""Hardware-in-the-loop: scenario replay on the C core (SIL) or a Crazyflie (cflib)."""
