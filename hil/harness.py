@@ -25,8 +25,9 @@ Transports (same :meth:`step` interface)
   status, compute time in us and DWT cycles). The round trip is timed on the host,
   from the first packet out to the result in.
 
-:func:`run` pushes the controller parameters to the target (every app PARAM; the
-rest keep the app's defaults, and the SIL reference uses exactly that struct),
+:func:`run` pushes the controller parameters to the target (every app PARAM, and
+the scenario's track timeout as ``syCtl.trkTimeout``; the rest keep the app's
+defaults, and the SIL reference uses exactly that struct and timeout),
 replays every step on both, and compares them step by step. Float32 results are
 expected bit-identical (same core, same inputs); the report gives the mismatches,
 the largest differences, and p50/p99/max of round trip and on-board compute time.
@@ -64,6 +65,7 @@ __all__ = [
 ]
 
 _USER = "g_ctl.user."
+TRACK_TIMEOUT_PARAM = "syCtl.trkTimeout"
 
 
 @dataclass(frozen=True)
@@ -174,12 +176,14 @@ def _write(struct: object, address: str, value: object) -> None:
         setattr(obj, key, value)
 
 
-def push_params(cf: Any, params: object, timeout_s: float = 10.0) -> None:
-    """Write every app PARAM of ``params`` (a ``sy_controller_params_t *``) to the
-    target and read them back; :class:`safeyaw.cf.link.CfError` if one differs."""
+def push_params(cf: Any, params: object, track_timeout_s: float, timeout_s: float = 10.0) -> None:
+    """Write every app PARAM of ``params`` (a ``sy_controller_params_t *``) and the
+    track timeout [s] to the target and read them back;
+    :class:`safeyaw.cf.link.CfError` if one differs."""
     from safeyaw.cf.link import CfError
 
-    expected = {}
+    cf.param.set_value(TRACK_TIMEOUT_PARAM, track_timeout_s)
+    expected = {TRACK_TIMEOUT_PARAM: track_timeout_s}
     for entry in APP_PARAMS:
         if entry.address.startswith(_USER):
             value = read({"p": params[0]}, "p." + entry.address[len(_USER) :])  # type: ignore[index]
@@ -207,13 +211,14 @@ def push_params(cf: Any, params: object, timeout_s: float = 10.0) -> None:
 class SilTransport:
     """The core in-process (see the module notes)."""
 
-    def __init__(self, params: object) -> None:
+    def __init__(self, params: object, track_timeout_s: float) -> None:
         from safeyaw.core._ffi import ffi, lib
 
         self._ffi, self._lib = ffi, lib
         self._params = params
         self._tracks = ffi.new("sy_tracks_t *")
         self._tracks_params = ffi.new("sy_tracks_params_t *", lib.sy_tracks_params_default())
+        self._tracks_params.timeout_s = track_timeout_s
         self._state = ffi.new("sy_controller_state_t *")
         self._work = ffi.new("sy_controller_work_t *")
         self._input = ffi.new("sy_controller_input_t *")
@@ -445,11 +450,13 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args.scenario)
     steps, trace = replay_from_flight(scenario, args.method, args.flight, args.duration)
     params = target_params(scenario, args.method)
+    timeout = scenario.tracks.timeout_s
     try:
         if args.sil:
-            report = run(steps, SilTransport(params), SilTransport(params), "sil", trace)
+            sil = SilTransport(params, timeout)
+            report = run(steps, sil, SilTransport(params, timeout), "sil", trace)
         else:
-            report = _run_cflib(args, steps, trace, params, connect)
+            report = _run_cflib(args, steps, trace, params, timeout, connect)
     except CfError as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 1
@@ -461,7 +468,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if report.mismatches == 0 else 2
 
 
-def _run_cflib(args: argparse.Namespace, steps, trace, params, connect) -> HilReport:
+def _run_cflib(args: argparse.Namespace, steps, trace, params, timeout, connect) -> HilReport:
     from safeyaw.cf.fake import FakeCrazyflie, ScriptedFlight
 
     fake = FakeCrazyflie(flight=ScriptedFlight(flying=False)).start() if args.fake else None
@@ -469,10 +476,11 @@ def _run_cflib(args: argparse.Namespace, steps, trace, params, connect) -> HilRe
     try:
         with connect(uri, timeout_s=args.timeout) as cf:
             cf.param.set_value("stabilizer.controller", CONTROLLER_OOT)
-            push_params(cf, params)
+            push_params(cf, params, timeout)
             target = CflibTransport(cf)
             try:
-                return run(steps, SilTransport(params), target, "fake" if fake else uri, trace)
+                sil = SilTransport(params, timeout)
+                return run(steps, sil, target, "fake" if fake else uri, trace)
             finally:
                 target.close()
     finally:

@@ -109,6 +109,11 @@ def test_param_write_and_rejected_knob_reverted(cf, fake) -> None:
     # kappa < sigma makes Q negative: the core refuses the set, the app reverts it
     assert float(_set_and_read(cf, "syYaw.kappa", 0.01)) == pytest.approx(kappa)
     assert fake.app.diag.param_rej == before + 1
+    # the track timeout goes into the table; a non-positive one is refused
+    assert float(_set_and_read(cf, "syCtl.trkTimeout", 3.0)) == 3.0
+    assert fake.app.tracks.params.timeout_s == 3.0
+    assert float(_set_and_read(cf, "syCtl.trkTimeout", -1.0)) == 3.0
+    assert fake.app.diag.param_rej == before + 2
 
 
 def test_app_channel_ack_replay_and_one_obstacle_psi_d(cf, fake) -> None:

@@ -41,6 +41,11 @@ def replay():
     return scenario, steps, trace, target_params(scenario, "safety-aware")
 
 
+def _sil(replay, params=None) -> SilTransport:
+    scenario, _, _, default = replay
+    return SilTransport(default if params is None else params, scenario.tracks.timeout_s)
+
+
 def test_replay_is_not_trivial(replay) -> None:
     _, steps, trace, _ = replay
     assert len(steps) == round(DURATION_S / 0.002) + 1
@@ -50,8 +55,8 @@ def test_replay_is_not_trivial(replay) -> None:
 
 
 def test_sil_reproduces_the_recorded_flight(replay) -> None:
-    _, steps, trace, params = replay
-    report = run(steps, SilTransport(params), SilTransport(params), "sil", trace)
+    _, steps, trace, _ = replay
+    report = run(steps, _sil(replay), _sil(replay), "sil", trace)
     assert report.mismatches == 0
     assert report.sil_vs_flight == {"max_psi_d_diff_rad": 0.0, "max_mu_diff_m_s2": 0.0}
 
@@ -62,7 +67,7 @@ def test_comparison_detects_a_different_target(replay) -> None:
 
     other = ffi.new("sy_controller_params_t *", params[0])
     other.perception.sensor.range_m = params.perception.sensor.range_m * 0.5
-    report = run(steps, SilTransport(params), SilTransport(other), "mutant")
+    report = run(steps, _sil(replay), _sil(replay, other), "mutant")
     assert report.mismatches > 0 and report.max_psi_d_diff_rad > 0.0
     # identical until the first detection (only the range differs): step 313 at 0.626 s
     assert report.first_mismatch == min(s.step for s in steps if s.detections)
@@ -73,17 +78,18 @@ def test_hil_over_cflib_and_the_udp_fake(replay) -> None:
     from safeyaw.cf.fake import FakeCrazyflie, ScriptedFlight
     from safeyaw.cf.link import connect
 
-    _, steps, trace, params = replay
+    scenario, steps, trace, params = replay
     with FakeCrazyflie(flight=ScriptedFlight(flying=False)) as fake:
         with connect(fake.uri, timeout_s=15) as cf:
             cf.param.set_value("stabilizer.controller", 6)
-            push_params(cf, params)
+            push_params(cf, params, scenario.tracks.timeout_s)
             target = CflibTransport(cf)
             try:
-                report = run(steps, SilTransport(params), target, "fake", trace)
+                report = run(steps, _sil(replay), target, "fake", trace)
             finally:
                 target.close()
         assert fake.app.diag.param_rej == 0
+        assert fake.app.tracks.params.timeout_s == scenario.tracks.timeout_s
     assert report.steps == len(steps) and report.mismatches == 0
     assert report.status_mismatches == 0 and report.ack_errors == {}
     assert report.sil_vs_flight["max_psi_d_diff_rad"] == 0.0

@@ -172,6 +172,7 @@ typedef struct {
 
 typedef struct {
     uint16_t telemetry_ms; /* telemetry period, 0 = off [ms] */
+    float track_timeout_s; /* PARAM target of the tracks' timeout_s [s] */
 } sy_app_cfg_t;
 
 /* Replayed steps: only the stabilizer task touches this. The step's input
@@ -188,7 +189,7 @@ static sy_app_ctl_t g_ctl;
 static sy_app_shared_t g_shared;
 static sy_app_diag_t g_diag;
 static sy_app_timing_t g_timing;
-static sy_app_cfg_t g_cfg = {.telemetry_ms = 0};
+static sy_app_cfg_t g_cfg = {.telemetry_ms = 0, .track_timeout_s = 1.0f};
 static sy_app_replay_t g_replay;
 
 /* ---- helpers ---- */
@@ -211,6 +212,7 @@ static void sharedInit(void)
     if (!g_shared.ready) {
         sy_tracks_params_t tp = sy_tracks_params_default();
         (void)sy_tracks_init(&g_shared.tracks, &tp);
+        g_cfg.track_timeout_s = tp.timeout_s;
         (void)sy_protocol_state_init(&g_shared.protocol);
         memset(&g_shared.telemetry, 0, sizeof(g_shared.telemetry));
         g_shared.lock = xSemaphoreCreateMutexStatic(&g_shared.lock_buffer);
@@ -531,6 +533,26 @@ static void windowStats(const uint32_t *ring, uint32_t count, uint32_t *p50, uin
     *max = g_timing.scratch[n - 1];
 }
 
+/* Apply a changed syCtl.trkTimeout to the table (app task), or refuse it:
+ * an invalid value is reverted and counted in syApp.paramRej. */
+static void applyTrackTimeout(void)
+{
+    const float want = g_cfg.track_timeout_s;
+    const float have = g_shared.tracks.params.timeout_s; /* only this task writes it */
+    if (want == have) {
+        return;
+    }
+    if (!(isfinite(want) && want > 0.0f && want <= SY_TRACK_TIMEOUT_MAX_S)) {
+        g_cfg.track_timeout_s = have;
+        g_diag.param_rej++;
+        return;
+    }
+    if (xSemaphoreTake(g_shared.lock, SY_APP_LOCK_WAIT) == pdTRUE) {
+        g_shared.tracks.params.timeout_s = want;
+        xSemaphoreGive(g_shared.lock);
+    }
+}
+
 /* Send a posted replay result, if any. */
 static void sendReplayResult(int *reply_seq)
 {
@@ -616,6 +638,7 @@ void appMain(void)
         }
 
         sendReplayResult(&reply_seq);
+        applyTrackTimeout();
         const TickType_t now = xTaskGetTickCount();
         if (g_cfg.telemetry_ms > 0 && (now - last_telemetry) >= M2T(g_cfg.telemetry_ms)) {
             last_telemetry = now;
@@ -712,6 +735,8 @@ PARAM_ADD(PARAM_FLOAT, kq, &g_ctl.user.attitude.k_q_per_s2)
 PARAM_ADD(PARAM_FLOAT, kw, &g_ctl.user.attitude.k_w_per_s)
 /** @brief app-channel telemetry period, 0 = off [ms] */
 PARAM_ADD(PARAM_UINT16, telemMs, &g_cfg.telemetry_ms)
+/** @brief obstacle tracks unseen longer than this are dropped, (0, 1e4] [s] */
+PARAM_ADD(PARAM_FLOAT, trkTimeout, &g_cfg.track_timeout_s)
 PARAM_GROUP_STOP(syCtl)
 
 LOG_GROUP_START(syYaw)

@@ -209,6 +209,7 @@ class FakeApp:
         self.ctl = ctl
         self.cfg = _Namespace()
         self.cfg.telemetry_ms = 0
+        self.cfg.track_timeout_s = float(lib.sy_tracks_params_default().timeout_s)
         self.diag = _Diag()
         self.firmware = _Namespace()
         self.firmware.controller = 0  # stabilizer.controller: 0 = auto (PID) at boot
@@ -271,6 +272,18 @@ class FakeApp:
                 replies.append(data)
                 self._reply_seq = (self._reply_seq + 1) & 0xFFFF
         return replies
+
+    def apply_track_timeout(self) -> None:
+        """``applyTrackTimeout``: a changed ``syCtl.trkTimeout`` goes into the table, an
+        invalid one is reverted and counted in ``syApp.paramRej``."""
+        want, have = float(self.cfg.track_timeout_s), float(self.tracks.params.timeout_s)
+        if want == have:
+            return
+        if not (math.isfinite(want) and 0.0 < want <= 1e4):  # SY_TRACK_TIMEOUT_MAX_S
+            self.cfg.track_timeout_s = have
+            self.diag.param_rej += 1
+            return
+        self.tracks.params.timeout_s = want
 
     def telemetry_packet(self) -> bytes | None:
         """The TELEMETRY packet of the latest step (``sendTelemetry``)."""
@@ -509,6 +522,7 @@ class FakeCrazyflie:
                 next_step = max(next_step + dt_step, now - dt_step)
                 for packet in self.app.replay_result_packets():
                     self._send(PORT_PLATFORM, APP_CHANNEL, packet)
+            self.app.apply_track_timeout()
             if now >= next_stats:
                 self.app.update_stats()
                 next_stats = now + STATS_PERIOD_S

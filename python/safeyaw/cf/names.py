@@ -119,6 +119,7 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("kq", "FLOAT", _U + "attitude.k_q_per_s2"),
             ("kw", "FLOAT", _U + "attitude.k_w_per_s"),
             ("telemMs", "UINT16", "g_cfg.telemetry_ms"),
+            ("trkTimeout", "FLOAT", "g_cfg.track_timeout_s"),
         ],
     )
 )
