@@ -6,6 +6,7 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "control_internal.h"
 #include "fastmath.h"
 #include "safeyaw/vec3.h"
 
@@ -129,41 +130,52 @@ sy_status_t sy_ctl_lqr_gains(float q_pos, float q_vel, float r_acc, float k[3][6
 
 /* ----------------------------------------------------------- position law */
 
+sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params)
+{
+    return sy_all_finite(&params->k[0][0], 18) ? SY_OK : SY_ERR_NONFINITE;
+}
+
 sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float r_m[3],
                             const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
                             const float a_d_m_s2[3], float mu_d_m_s2[3])
 {
-    float e[6], mu[3];
-    sy_v3_t a_d;
-    int i, j;
+    static const float zero[3] = {0.0f, 0.0f, 0.0f};
 
     if (params == NULL || r_m == NULL || v_m_s == NULL || r_d_m == NULL || v_d_m_s == NULL ||
         mu_d_m_s2 == NULL) {
         return SY_ERR_NULL;
     }
-    a_d = a_d_m_s2 != NULL ? sy_v3_load(a_d_m_s2) : sy_v3_zero();
-    if (!sy_v3_isfinite(sy_v3_load(r_m)) || !sy_v3_isfinite(sy_v3_load(v_m_s)) ||
-        !sy_v3_isfinite(sy_v3_load(r_d_m)) || !sy_v3_isfinite(sy_v3_load(v_d_m_s)) ||
-        !sy_v3_isfinite(a_d)) {
+    if (a_d_m_s2 == NULL) {
+        a_d_m_s2 = zero;
+    }
+    if (!sy_all_finite(r_m, 3) || !sy_all_finite(v_m_s, 3) || !sy_all_finite(r_d_m, 3) ||
+        !sy_all_finite(v_d_m_s, 3) || !sy_all_finite(a_d_m_s2, 3) ||
+        sy_ctl_position_params_check(params) != SY_OK) {
         return SY_ERR_NONFINITE;
     }
+    return sy_ctl_position_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, mu_d_m_s2);
+}
+
+sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
+                                 const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
+                                 const float a_d_m_s2[3], float mu_d_m_s2[3])
+{
+    float e[6], mu[3];
+    int i, j;
+
     for (i = 0; i < 3; i++) {
         e[i] = r_d_m[i] - r_m[i];
         e[i + 3] = v_d_m_s[i] - v_m_s[i];
     }
-    sy_v3_store(a_d, mu);
     for (i = 0; i < 3; i++) {
-        float s = mu[i];
+        float s = a_d_m_s2[i];
         for (j = 0; j < 6; j++) {
-            if (!isfinite(params->k[i][j])) {
-                return SY_ERR_NONFINITE;
-            }
             s += params->k[i][j] * e[j];
         }
-        if (!isfinite(s)) {
-            return SY_ERR_NONFINITE;
-        }
         mu[i] = s;
+    }
+    if (!sy_all_finite(mu, 3)) {
+        return SY_ERR_NONFINITE;
     }
     for (i = 0; i < 3; i++) {
         mu_d_m_s2[i] = mu[i];
@@ -182,31 +194,35 @@ static void sy_ctl_quat_from_axes(sy_v3_t xb, sy_v3_t yb, sy_v3_t zb, float q[4]
     const float r10 = xb.y, r11 = yb.y, r12 = zb.y;
     const float r20 = xb.z, r21 = yb.z, r22 = zb.z;
     const float tr = r00 + r11 + r22;
-    float s, w, x, y, z, inv;
+    float s, r, w, x, y, z, inv;
 
     if (tr > 0.0f) {
         s = 2.0f * sqrtf(1.0f + tr);
+        r = 1.0f / s; /* one division, three products */
         w = 0.25f * s;
-        x = (r21 - r12) / s;
-        y = (r02 - r20) / s;
-        z = (r10 - r01) / s;
+        x = (r21 - r12) * r;
+        y = (r02 - r20) * r;
+        z = (r10 - r01) * r;
     } else if (r00 > r11 && r00 > r22) {
         s = 2.0f * sqrtf(sy_ctl_max(1.0f + r00 - r11 - r22, 0.0f));
-        w = (r21 - r12) / s;
+        r = 1.0f / s;
+        w = (r21 - r12) * r;
         x = 0.25f * s;
-        y = (r01 + r10) / s;
-        z = (r02 + r20) / s;
+        y = (r01 + r10) * r;
+        z = (r02 + r20) * r;
     } else if (r11 > r22) {
         s = 2.0f * sqrtf(sy_ctl_max(1.0f + r11 - r00 - r22, 0.0f));
-        w = (r02 - r20) / s;
-        x = (r01 + r10) / s;
+        r = 1.0f / s;
+        w = (r02 - r20) * r;
+        x = (r01 + r10) * r;
         y = 0.25f * s;
-        z = (r12 + r21) / s;
+        z = (r12 + r21) * r;
     } else {
         s = 2.0f * sqrtf(sy_ctl_max(1.0f + r22 - r00 - r11, 0.0f));
-        w = (r10 - r01) / s;
-        x = (r02 + r20) / s;
-        y = (r12 + r21) / s;
+        r = 1.0f / s;
+        w = (r10 - r01) * r;
+        x = (r02 + r20) * r;
+        y = (r12 + r21) * r;
         z = 0.25f * s;
     }
     inv = 1.0f / sqrtf(w * w + x * x + y * y + z * z);
@@ -219,42 +235,50 @@ static void sy_ctl_quat_from_axes(sy_v3_t xb, sy_v3_t yb, sy_v3_t zb, float q[4]
     q[3] = z * inv;
 }
 
-static int sy_ctl_thrust_params_ok(const sy_ctl_thrust_params_t *p, sy_status_t *status)
+sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
 {
     if (!isfinite(p->mass_kg) || !isfinite(p->gravity_m_s2) || !isfinite(p->tilt_max_rad) ||
         !isfinite(p->min_vertical_force_n)) {
-        *status = SY_ERR_NONFINITE;
-        return 0;
+        return SY_ERR_NONFINITE;
     }
     if (!(p->mass_kg > 0.0f) || !(p->gravity_m_s2 > 0.0f) || !(p->tilt_max_rad > 0.0f) ||
         !(p->tilt_max_rad < 0.5f * SY_PI) || !(p->min_vertical_force_n > 0.0f)) {
-        *status = SY_ERR_RANGE;
-        return 0;
+        return SY_ERR_RANGE;
     }
-    return 1;
+    return SY_OK;
 }
 
 sy_status_t sy_ctl_attitude_target(const sy_ctl_thrust_params_t *params, const float mu_m_s2[3],
                                    float psi_d_rad, sy_ctl_attitude_target_t *target)
 {
-    sy_status_t status = SY_OK;
-    sy_v3_t mu, f, zb, xb, yb, yc;
-    float horiz, horiz_max, thrust, c, s;
-    float q[4];
+    sy_status_t status;
 
     if (params == NULL || mu_m_s2 == NULL || target == NULL) {
         return SY_ERR_NULL;
     }
-    if (!sy_ctl_thrust_params_ok(params, &status)) {
+    status = sy_ctl_thrust_params_check(params);
+    if (status != SY_OK) {
         return status;
     }
-    mu = sy_v3_load(mu_m_s2);
-    if (!sy_v3_isfinite(mu) || !isfinite(psi_d_rad)) {
+    if (!sy_all_finite(mu_m_s2, 3) || !isfinite(psi_d_rad)) {
         return SY_ERR_NONFINITE;
     }
     if (!(fabsf(psi_d_rad) <= SY_MAX_ABS_ANGLE_RAD)) {
         return SY_ERR_RANGE;
     }
+    return sy_ctl_attitude_target_core(params, mu_m_s2, psi_d_rad, target);
+}
+
+sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
+                                        const float mu_m_s2[3], float psi_d_rad,
+                                        sy_ctl_attitude_target_t *target)
+{
+    sy_status_t status = SY_OK;
+    const sy_v3_t mu = sy_v3_load(mu_m_s2);
+    sy_v3_t f, zb, xb, yb, yc;
+    float horiz, horiz_max, thrust, c, s;
+    float q[4];
+
     /* f_d = m (mu - g), g = [0, 0, -gravity] */
     f = sy_v3_scale(sy_v3(mu.x, mu.y, mu.z + params->gravity_m_s2), params->mass_kg);
     if (!sy_v3_isfinite(f)) {
@@ -309,10 +333,8 @@ static sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
     float n2, inv;
     int i;
 
-    for (i = 0; i < 4; i++) {
-        if (!isfinite(q[i])) {
-            return SY_ERR_NONFINITE;
-        }
+    if (!sy_all_finite(q, 4)) {
+        return SY_ERR_NONFINITE;
     }
     n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     if (!(n2 > 0.25f && n2 < 4.0f)) {
@@ -351,20 +373,17 @@ sy_status_t sy_ctl_quat_error(const float q[4], const float q_d[4], float q_e[4]
     return SY_OK;
 }
 
-static sy_status_t sy_ctl_attitude_params_check(const sy_ctl_attitude_params_t *p)
+sy_status_t sy_ctl_attitude_params_check(const sy_ctl_attitude_params_t *p)
 {
     const float (*j)[3] = p->inertia_kg_m2;
     float jmax = 0.0f, m2, m3;
     int r, c;
 
-    if (!isfinite(p->k_q_per_s2) || !isfinite(p->k_w_per_s)) {
+    if (!isfinite(p->k_q_per_s2) || !isfinite(p->k_w_per_s) || !sy_all_finite(&j[0][0], 9)) {
         return SY_ERR_NONFINITE;
     }
     for (r = 0; r < 3; r++) {
         for (c = 0; c < 3; c++) {
-            if (!isfinite(j[r][c])) {
-                return SY_ERR_NONFINITE;
-            }
             jmax = sy_ctl_max(jmax, fabsf(j[r][c]));
         }
     }
@@ -393,9 +412,7 @@ sy_status_t sy_ctl_attitude(const sy_ctl_attitude_params_t *params, const float 
                             const float w_rad_s[3], const float q_d[4], const float w_d_rad_s[3],
                             const float wdot_d_rad_s2[3], sy_ctl_attitude_out_t *out)
 {
-    float q_e[4];
-    sy_v3_t w, w_d, wdot_d, n_e, nu, jw, tau;
-    float sgn;
+    static const float zero[3] = {0.0f, 0.0f, 0.0f};
     sy_status_t status;
 
     if (params == NULL || q == NULL || w_rad_s == NULL || q_d == NULL || out == NULL) {
@@ -405,13 +422,31 @@ sy_status_t sy_ctl_attitude(const sy_ctl_attitude_params_t *params, const float 
     if (status != SY_OK) {
         return status;
     }
-    w = sy_v3_load(w_rad_s);
-    w_d = w_d_rad_s != NULL ? sy_v3_load(w_d_rad_s) : sy_v3_zero();
-    wdot_d = wdot_d_rad_s2 != NULL ? sy_v3_load(wdot_d_rad_s2) : sy_v3_zero();
-    if (!sy_v3_isfinite(w) || !sy_v3_isfinite(w_d) || !sy_v3_isfinite(wdot_d)) {
+    if (w_d_rad_s == NULL) {
+        w_d_rad_s = zero;
+    }
+    if (wdot_d_rad_s2 == NULL) {
+        wdot_d_rad_s2 = zero;
+    }
+    if (!sy_all_finite(w_rad_s, 3) || !sy_all_finite(w_d_rad_s, 3) ||
+        !sy_all_finite(wdot_d_rad_s2, 3)) {
         return SY_ERR_NONFINITE;
     }
-    status = sy_ctl_quat_error(q, q_d, q_e);
+    return sy_ctl_attitude_core(params, q, w_rad_s, q_d, w_d_rad_s, wdot_d_rad_s2, out);
+}
+
+sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const float q[4],
+                                 const float w_rad_s[3], const float q_d[4],
+                                 const float w_d_rad_s[3], const float wdot_d_rad_s2[3],
+                                 sy_ctl_attitude_out_t *out)
+{
+    const sy_v3_t w = sy_v3_load(w_rad_s);
+    const sy_v3_t w_d = sy_v3_load(w_d_rad_s);
+    const sy_v3_t wdot_d = sy_v3_load(wdot_d_rad_s2);
+    float q_e[4];
+    sy_v3_t n_e, nu, jw, tau;
+    float sgn;
+    sy_status_t status = sy_ctl_quat_error(q, q_d, q_e);
     if (status != SY_OK) {
         return status;
     }
@@ -448,13 +483,23 @@ static const float sy_mix_sz[4] = {-1.0f, 1.0f, -1.0f, 1.0f};
 sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, const float tau_n_m[3],
                        sy_ctl_mix_out_t *out)
 {
-    float a, k, fmax, t, tx, ty, tz, span_rp, lam, hi, scale;
-    float rp[4], yw[4], d[4], f[4];
-    int flags = 0, i;
+    sy_status_t status;
 
     if (params == NULL || tau_n_m == NULL || out == NULL) {
         return SY_ERR_NULL;
     }
+    status = sy_ctl_mixer_params_check(params);
+    if (status != SY_OK) {
+        return status;
+    }
+    if (!isfinite(thrust_n) || !sy_all_finite(tau_n_m, 3)) {
+        return SY_ERR_NONFINITE;
+    }
+    return sy_ctl_mix_core(params, thrust_n, tau_n_m, out);
+}
+
+sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
+{
     if (!isfinite(params->arm_m) || !isfinite(params->thrust_to_torque_m) ||
         !isfinite(params->thrust_max_n)) {
         return SY_ERR_NONFINITE;
@@ -463,10 +508,16 @@ sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, cons
         !(params->thrust_max_n > 0.0f)) {
         return SY_ERR_RANGE;
     }
-    if (!isfinite(thrust_n) || !isfinite(tau_n_m[0]) || !isfinite(tau_n_m[1]) ||
-        !isfinite(tau_n_m[2])) {
-        return SY_ERR_NONFINITE;
-    }
+    return SY_OK;
+}
+
+sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
+                            const float tau_n_m[3], sy_ctl_mix_out_t *out)
+{
+    float a, k, inv_a, inv_k, fmax, t, tx, ty, tz, span_rp, lam, hi, scale;
+    float rp[4], yw[4], d[4], f[4];
+    int flags = 0, i;
+
     a = params->arm_m * 0.70710678118f;
     k = params->thrust_to_torque_m;
     fmax = params->thrust_max_n;
@@ -482,8 +533,10 @@ sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, cons
     tz = tau_n_m[2];
 
     /* 2. roll/pitch alone must span at most f_max */
-    span_rp = 0.5f * (fabsf(tx) + fabsf(ty)) / a;
-    if (!isfinite(span_rp) || !isfinite(tz / k)) {
+    inv_a = 1.0f / a; /* two divisions instead of ten */
+    inv_k = 1.0f / k;
+    span_rp = 0.5f * (fabsf(tx) + fabsf(ty)) * inv_a;
+    if (!isfinite(span_rp) || !isfinite(tz * inv_k)) {
         return SY_ERR_NONFINITE;
     }
     if (span_rp > fmax) {
@@ -497,8 +550,8 @@ sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, cons
         }
     }
     for (i = 0; i < 4; i++) {
-        rp[i] = 0.25f * (sy_mix_sx[i] * tx + sy_mix_sy[i] * ty) / a;
-        yw[i] = 0.25f * sy_mix_sz[i] * tz / k;
+        rp[i] = 0.25f * (sy_mix_sx[i] * tx + sy_mix_sy[i] * ty) * inv_a;
+        yw[i] = 0.25f * sy_mix_sz[i] * tz * inv_k;
     }
     /* 3. collective against roll/pitch: lower it if the top motor saturates;
      * if the bottom one would go negative, scale roll/pitch instead of raising

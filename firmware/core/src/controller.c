@@ -12,7 +12,9 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "control_internal.h"
 #include "fastmath.h"
+#include "safety_internal.h"
 #include "safeyaw/vec3.h"
 
 #if defined(__GNUC__)
@@ -25,15 +27,11 @@
 
 /* ------------------------------------------------------------------ helpers */
 
-static int sy_ctrl_finite(const float *x, int n)
+/* (x - x) summed over a 3-vector: 0 if every entry is finite, else NaN. Sums
+ * of these replace a test and a branch per value in the input checks. */
+SY_ALWAYS_INLINE float sy_ctrl_nan3(const float *x)
 {
-    int i;
-    for (i = 0; i < n; i++) {
-        if (!isfinite(x[i])) {
-            return 0;
-        }
-    }
-    return 1;
+    return (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]);
 }
 
 /* Severity order of the degraded statuses: the more severe one wins. */
@@ -120,13 +118,43 @@ sy_status_t sy_controller_state_init(sy_controller_state_t *state, float psi0_ra
 
 /* --------------------------------------------------------------- validation */
 
+/* The parameter checks of every stage, once per step, so that the stages run
+ * their unchecked cores (safety_internal.h, control_internal.h). The first
+ * error in stage order wins. */
+static sy_status_t sy_ctrl_check_stage_params(const sy_controller_params_t *p)
+{
+    sy_cbf_params_t cbf;
+    sy_status_t s;
+
+    cbf.radius_m = 0.0f; /* R_k >= 0 and finite by the bounds of its factors */
+    cbf.zeta = p->cbf_zeta;
+    cbf.omega_n_rad_s = p->cbf_omega_n_rad_s;
+    s = sy_cbf_params_check(&cbf);
+    if (s == SY_OK) {
+        s = sy_ctl_position_params_check(&p->position);
+    }
+    if (s == SY_OK) {
+        s = sy_clf_params_check(&p->clf);
+    }
+    if (s == SY_OK) {
+        s = sy_ctl_thrust_params_check(&p->thrust);
+    }
+    if (s == SY_OK) {
+        s = sy_ctl_attitude_params_check(&p->attitude);
+    }
+    if (s == SY_OK) {
+        s = sy_ctl_mixer_params_check(&p->mixer);
+    }
+    return s;
+}
+
 static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t *p)
 {
     int i;
 
     if (!isfinite(p->safety_factor) || !isfinite(p->uav_radius_m) || !isfinite(p->fixed_yaw_rad) ||
-        !isfinite(p->look_ahead_min_speed_m_s) || !sy_ctrl_finite(p->mu_min_m_s2, 3) ||
-        !sy_ctrl_finite(p->mu_max_m_s2, 3)) {
+        !isfinite(p->look_ahead_min_speed_m_s) ||
+        !(sy_ctrl_nan3(p->mu_min_m_s2) + sy_ctrl_nan3(p->mu_max_m_s2) == 0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (p->yaw_method < SY_YAW_SAFETY_AWARE || p->yaw_method > SY_YAW_NEAREST ||
@@ -147,7 +175,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
             return SY_ERR_RANGE;
         }
     }
-    return SY_OK;
+    return sy_ctrl_check_stage_params(p);
 }
 
 static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_state_t *state,
@@ -156,8 +184,9 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
     const sy_obstacle_set_t *set = &in->obstacles;
     int k;
 
-    if (!sy_ctrl_finite(state->mu_prev_m_s2, 3) || !isfinite(state->psi_prev_rad) ||
-        !isfinite(state->t_prev_s)) {
+    if (!(sy_ctrl_nan3(state->mu_prev_m_s2) + (state->psi_prev_rad - state->psi_prev_rad) +
+              (state->t_prev_s - state->t_prev_s) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(fabsf(state->psi_prev_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
@@ -166,10 +195,11 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
         !(fabsf(state->mu_prev_m_s2[2]) <= SY_QP_MAX_ABS)) {
         return SY_ERR_RANGE;
     }
-    if (!isfinite(in->t_s) || !sy_ctrl_finite(in->r_m, 3) || !sy_ctrl_finite(in->v_m_s, 3) ||
-        !sy_ctrl_finite(in->q, 4) || !sy_ctrl_finite(in->w_rad_s, 3) ||
-        !sy_ctrl_finite(in->r_d_m, 3) || !sy_ctrl_finite(in->v_d_m_s, 3) ||
-        !sy_ctrl_finite(in->a_d_m_s2, 3) || !isfinite(in->yaw_d_rad)) {
+    if (!((in->t_s - in->t_s) + sy_ctrl_nan3(in->r_m) + sy_ctrl_nan3(in->v_m_s) +
+              sy_ctrl_nan3(in->q) + (in->q[3] - in->q[3]) + sy_ctrl_nan3(in->w_rad_s) +
+              sy_ctrl_nan3(in->r_d_m) + sy_ctrl_nan3(in->v_d_m_s) + sy_ctrl_nan3(in->a_d_m_s2) +
+              (in->yaw_d_rad - in->yaw_d_rad) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(in->t_s >= 0.0f && in->t_s <= SY_TRACK_TIME_MAX_S) ||
@@ -181,9 +211,10 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
         return SY_ERR_COUNT;
     }
     for (k = 0; k < set->count; k++) {
-        if (!sy_ctrl_finite(set->position_m[k], 3) || !sy_ctrl_finite(set->velocity_mps[k], 3) ||
-            !sy_ctrl_finite(set->accel_mps2[k], 3) || !isfinite(set->radius_m[k]) ||
-            !isfinite(set->tau_s[k])) {
+        if (!(sy_ctrl_nan3(set->position_m[k]) + sy_ctrl_nan3(set->velocity_mps[k]) +
+                  sy_ctrl_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
+                  (set->tau_s[k] - set->tau_s[k]) ==
+              0.0f)) {
             return SY_ERR_NONFINITE;
         }
         if (!(set->radius_m[k] >= 0.0f && set->radius_m[k] <= SY_DISTANCE_MAX_M) ||
@@ -215,9 +246,12 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
         const float dy = set->position_m[k][1] - in->r_m[1];
         float range;
 
+        const sy_cbf_row_t *row = &work->rows[k];
+        const float *mu = state->mu_prev_m_s2;
+
         cbf.radius_m = p->safety_factor * (set->radius_m[k] + p->uav_radius_m);
-        s = sy_cbf_row(&cbf, in->r_m, in->v_m_s, set->position_m[k], set->velocity_mps[k],
-                       set->accel_mps2[k], &work->rows[k]);
+        s = sy_cbf_row_core(&cbf, in->r_m, in->v_m_s, set->position_m[k], set->velocity_mps[k],
+                            set->accel_mps2[k], &work->rows[k]);
         if (s < 0) {
             return s;
         }
@@ -225,9 +259,10 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
             work->flags |= SY_CONTROLLER_CBF_DEGENERATE;
             status = sy_ctrl_worse(status, s);
         }
-        s = sy_cbf_eval(&work->rows[k], state->mu_prev_m_s2, &work->h_prev[k]);
-        if (s < 0) {
-            return s;
+        /* h_k(mu_prev) (sy_cbf_eval on checked values) */
+        work->h_prev[k] = row->b - (row->a[0] * mu[0] + row->a[1] * mu[1] + row->a[2] * mu[2]);
+        if (!isfinite(work->h_prev[k])) {
+            return SY_ERR_NONFINITE;
         }
         range = sqrtf(dx * dx + dy * dy);
         if (!isfinite(range)) {
@@ -309,12 +344,13 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
     sy_status_t s;
     int k, i;
 
-    s = sy_ctl_position(&p->position, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2,
-                        work->mu_d);
+    s = sy_ctl_position_core(&p->position, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2,
+                             work->mu_d);
     if (s < 0) {
         return s;
     }
-    s = sy_clf_row(&p->clf, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2, &work->clf);
+    s = sy_clf_row_core(&p->clf, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2,
+                        &work->clf);
     if (s < 0) {
         return s;
     }
@@ -379,7 +415,10 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t
 {
     sy_status_t status = SY_OK, s;
 
-    s = sy_ctl_attitude_target(&p->thrust, work->mu, work->psi_d, &work->target);
+    static const float zero[3] = {0.0f, 0.0f, 0.0f};
+
+    /* mu is finite (QP output or clipped mu_d), psi_d wrapped to (-pi, pi]. */
+    s = sy_ctl_attitude_target_core(&p->thrust, work->mu, work->psi_d, &work->target);
     if (s < 0) {
         return s;
     }
@@ -387,13 +426,13 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t
         work->flags |= SY_CONTROLLER_ATTITUDE_CLAMPED;
         status = sy_ctrl_worse(status, s);
     }
-    s = sy_ctl_attitude(&p->attitude, in->q, in->w_rad_s, work->target.q_d, NULL, NULL,
-                        &work->attitude);
+    s = sy_ctl_attitude_core(&p->attitude, in->q, in->w_rad_s, work->target.q_d, zero, zero,
+                             &work->attitude);
     if (s < 0) {
         return s;
     }
     status = sy_ctrl_worse(status, s);
-    s = sy_ctl_mix(&p->mixer, work->target.thrust_n, work->attitude.tau_n_m, &work->mix);
+    s = sy_ctl_mix_core(&p->mixer, work->target.thrust_n, work->attitude.tau_n_m, &work->mix);
     if (s < 0) {
         return s;
     }

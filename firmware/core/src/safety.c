@@ -5,6 +5,7 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "safety_internal.h"
 #include "safeyaw/control.h"
 #include "safeyaw/vec3.h"
 
@@ -32,18 +33,8 @@ sy_clf_params_t sy_clf_params_default(void)
     return p;
 }
 
-sy_status_t sy_cbf_row(const sy_cbf_params_t *params, const float r_m[3], const float v_m_s[3],
-                       const float rc_m[3], const float vc_m_s[3], const float ac_m_s2[3],
-                       sy_cbf_row_t *row)
+sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
 {
-    sy_status_t status = SY_OK;
-    sy_v3_t d, w, ac, u, w_perp;
-    float n, curvature, barrier, rate, b, k1, k0;
-
-    if (params == NULL || r_m == NULL || v_m_s == NULL || rc_m == NULL || vc_m_s == NULL ||
-        row == NULL) {
-        return SY_ERR_NULL;
-    }
     if (!isfinite(params->radius_m) || !isfinite(params->zeta) ||
         !isfinite(params->omega_n_rad_s)) {
         return SY_ERR_NONFINITE;
@@ -51,14 +42,44 @@ sy_status_t sy_cbf_row(const sy_cbf_params_t *params, const float r_m[3], const 
     if (!(params->radius_m >= 0.0f) || !(params->zeta >= 1.0f) || !(params->omega_n_rad_s > 0.0f)) {
         return SY_ERR_RANGE;
     }
-    ac = ac_m_s2 != NULL ? sy_v3_load(ac_m_s2) : sy_v3_zero();
-    d = sy_v3_sub(sy_v3_load(rc_m), sy_v3_load(r_m));
-    w = sy_v3_sub(sy_v3_load(vc_m_s), sy_v3_load(v_m_s));
-    if (!sy_v3_isfinite(sy_v3_load(r_m)) || !sy_v3_isfinite(sy_v3_load(v_m_s)) ||
-        !sy_v3_isfinite(sy_v3_load(rc_m)) || !sy_v3_isfinite(sy_v3_load(vc_m_s)) ||
-        !sy_v3_isfinite(ac)) {
+    return SY_OK;
+}
+
+sy_status_t sy_cbf_row(const sy_cbf_params_t *params, const float r_m[3], const float v_m_s[3],
+                       const float rc_m[3], const float vc_m_s[3], const float ac_m_s2[3],
+                       sy_cbf_row_t *row)
+{
+    static const float zero[3] = {0.0f, 0.0f, 0.0f};
+    sy_status_t status;
+
+    if (params == NULL || r_m == NULL || v_m_s == NULL || rc_m == NULL || vc_m_s == NULL ||
+        row == NULL) {
+        return SY_ERR_NULL;
+    }
+    status = sy_cbf_params_check(params);
+    if (status != SY_OK) {
+        return status;
+    }
+    if (ac_m_s2 == NULL) {
+        ac_m_s2 = zero;
+    }
+    if (!sy_all_finite(r_m, 3) || !sy_all_finite(v_m_s, 3) || !sy_all_finite(rc_m, 3) ||
+        !sy_all_finite(vc_m_s, 3) || !sy_all_finite(ac_m_s2, 3)) {
         return SY_ERR_NONFINITE;
     }
+    return sy_cbf_row_core(params, r_m, v_m_s, rc_m, vc_m_s, ac_m_s2, row);
+}
+
+sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float r_m[3], const float v_m_s[3],
+                            const float rc_m[3], const float vc_m_s[3], const float ac_m_s2[3],
+                            sy_cbf_row_t *row)
+{
+    sy_status_t status = SY_OK;
+    const sy_v3_t ac = sy_v3_load(ac_m_s2);
+    const sy_v3_t d = sy_v3_sub(sy_v3_load(rc_m), sy_v3_load(r_m));
+    const sy_v3_t w = sy_v3_sub(sy_v3_load(vc_m_s), sy_v3_load(v_m_s));
+    sy_v3_t u, w_perp;
+    float n, curvature, barrier, rate, b, k1, k0;
 
     n = sy_v3_norm(d);
     if (n >= SY_CBF_MIN_DIST_M) {
@@ -112,45 +133,29 @@ sy_status_t sy_cbf_eval(const sy_cbf_row_t *row, const float mu_m_s2[3], float *
  * positive diagonal. */
 static sy_status_t sy_clf_check_p(const float p[6][6])
 {
-    float pmax = 0.0f;
-    int i, j;
+    float acc = 0.0f, pmax = 0.0f, asym = 0.0f;
+    int i, j, ok = 1;
 
+    /* One pass over the pairs (i <= j): finiteness as a sum of x - x (0 or
+     * NaN), the largest entry and the largest asymmetry. */
     for (i = 0; i < 6; i++) {
-        for (j = 0; j < 6; j++) {
-            if (!isfinite(p[i][j])) {
-                return SY_ERR_NONFINITE;
-            }
-            pmax = sy_safety_max(pmax, fabsf(p[i][j]));
+        ok &= p[i][i] > 0.0f;
+        for (j = i; j < 6; j++) {
+            const float a = p[i][j], b = p[j][i];
+            acc += (a - a) + (b - b);
+            pmax = sy_safety_max(pmax, sy_safety_max(fabsf(a), fabsf(b)));
+            asym = sy_safety_max(asym, fabsf(a - b));
         }
     }
-    for (i = 0; i < 6; i++) {
-        if (!(p[i][i] > 0.0f)) {
-            return SY_ERR_RANGE;
-        }
-        for (j = i + 1; j < 6; j++) {
-            if (fabsf(p[i][j] - p[j][i]) > 1.0e-5f * pmax) {
-                return SY_ERR_RANGE;
-            }
-        }
+    if (!(acc == 0.0f)) {
+        return SY_ERR_NONFINITE;
     }
-    return SY_OK;
+    return ok && asym <= 1.0e-5f * pmax ? SY_OK : SY_ERR_RANGE;
 }
 
-sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const float v_m_s[3],
-                       const float r_d_m[3], const float v_d_m_s[3], const float a_d_m_s2[3],
-                       sy_clf_row_t *row)
+sy_status_t sy_clf_params_check(const sy_clf_params_t *params)
 {
-    float e[6], pe[6];
-    sy_v3_t e_r, e_v, a_d, g, pe_r;
-    float value, b;
-    sy_status_t status;
-    int i, j;
-
-    if (params == NULL || r_m == NULL || v_m_s == NULL || r_d_m == NULL || v_d_m_s == NULL ||
-        row == NULL) {
-        return SY_ERR_NULL;
-    }
-    status = sy_clf_check_p(params->p);
+    sy_status_t status = sy_clf_check_p(params->p);
     if (status != SY_OK) {
         return status;
     }
@@ -160,22 +165,53 @@ sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const 
     if (!(params->rate_per_s >= 0.0f)) {
         return SY_ERR_RANGE;
     }
-    a_d = a_d_m_s2 != NULL ? sy_v3_load(a_d_m_s2) : sy_v3_zero();
-    if (!sy_v3_isfinite(sy_v3_load(r_m)) || !sy_v3_isfinite(sy_v3_load(v_m_s)) ||
-        !sy_v3_isfinite(sy_v3_load(r_d_m)) || !sy_v3_isfinite(sy_v3_load(v_d_m_s)) ||
-        !sy_v3_isfinite(a_d)) {
+    return SY_OK;
+}
+
+sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const float v_m_s[3],
+                       const float r_d_m[3], const float v_d_m_s[3], const float a_d_m_s2[3],
+                       sy_clf_row_t *row)
+{
+    static const float zero[3] = {0.0f, 0.0f, 0.0f};
+    sy_status_t status;
+
+    if (params == NULL || r_m == NULL || v_m_s == NULL || r_d_m == NULL || v_d_m_s == NULL ||
+        row == NULL) {
+        return SY_ERR_NULL;
+    }
+    status = sy_clf_params_check(params);
+    if (status != SY_OK) {
+        return status;
+    }
+    if (a_d_m_s2 == NULL) {
+        a_d_m_s2 = zero;
+    }
+    if (!sy_all_finite(r_m, 3) || !sy_all_finite(v_m_s, 3) || !sy_all_finite(r_d_m, 3) ||
+        !sy_all_finite(v_d_m_s, 3) || !sy_all_finite(a_d_m_s2, 3)) {
         return SY_ERR_NONFINITE;
     }
+    return sy_clf_row_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, row);
+}
+
+sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float r_m[3], const float v_m_s[3],
+                            const float r_d_m[3], const float v_d_m_s[3], const float a_d_m_s2[3],
+                            sy_clf_row_t *row)
+{
+    const sy_v3_t a_d = sy_v3_load(a_d_m_s2);
+    float e[6], pe[6];
+    sy_v3_t e_r, e_v, g, pe_r;
+    float value, b;
+    int i;
+
     e_r = sy_v3_sub(sy_v3_load(r_d_m), sy_v3_load(r_m));
     e_v = sy_v3_sub(sy_v3_load(v_d_m_s), sy_v3_load(v_m_s));
     sy_v3_store(e_r, e);
     sy_v3_store(e_v, e + 3);
     value = 0.0f;
-    for (i = 0; i < 6; i++) {
-        float s = 0.0f;
-        for (j = 0; j < 6; j++) {
-            s += params->p[i][j] * e[j];
-        }
+    for (i = 0; i < 6; i++) { /* inner product written out: -Os keeps loops rolled */
+        const float *pi = params->p[i];
+        const float s =
+            pi[0] * e[0] + pi[1] * e[1] + pi[2] * e[2] + pi[3] * e[3] + pi[4] * e[4] + pi[5] * e[5];
         pe[i] = s;
         value += e[i] * s;
     }

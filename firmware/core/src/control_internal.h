@@ -1,0 +1,58 @@
+/* Internal to the core: the parameter checks and the unchecked computations
+ * behind the control.h entry points, so that sy_controller_step can check its
+ * parameters and inputs once per step and then run the stages. Each public
+ * entry point is "check, then the same core", so there is one implementation
+ * of every rule. The cores still turn a non-finite result (overflow from huge
+ * but finite inputs) into SY_ERR_NONFINITE. */
+#ifndef SAFEYAW_CONTROL_INTERNAL_H
+#define SAFEYAW_CONTROL_INTERNAL_H
+
+#include "safeyaw/control.h"
+
+#if defined(__GNUC__)
+#define SY_ALWAYS_INLINE static inline __attribute__((always_inline))
+#else
+#define SY_ALWAYS_INLINE static inline
+#endif
+
+/* 1 if all n values are finite: x - x is 0 for finite x and NaN otherwise,
+ * so one comparison at the end replaces a branch per value. Inlined: it runs
+ * on a few values at a time, where a call costs as much as the loop. */
+SY_ALWAYS_INLINE int sy_all_finite(const float *x, int n)
+{
+    float acc = 0.0f;
+    int i;
+    for (i = 0; i < n; i++) {
+        acc += x[i] - x[i];
+    }
+    return acc == 0.0f;
+}
+
+/* SY_ERR_NONFINITE if K is not finite. */
+sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params);
+/* sy_ctl_position on checked parameters and finite inputs (a_d_m_s2 not NULL). */
+sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
+                                 const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
+                                 const float a_d_m_s2[3], float mu_d_m_s2[3]);
+/* The thrust-parameter checks of sy_ctl_attitude_target. */
+sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *params);
+/* sy_ctl_attitude_target on checked parameters, finite mu and |psi_d| <=
+ * SY_MAX_ABS_ANGLE_RAD. */
+sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
+                                        const float mu_m_s2[3], float psi_d_rad,
+                                        sy_ctl_attitude_target_t *target);
+/* The gain and inertia checks of sy_ctl_attitude. */
+sy_status_t sy_ctl_attitude_params_check(const sy_ctl_attitude_params_t *params);
+/* sy_ctl_attitude on checked parameters and finite w, w_d, wdot_d (not NULL);
+ * q and q_d are still checked (sy_ctl_quat_error). */
+sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const float q[4],
+                                 const float w_rad_s[3], const float q_d[4],
+                                 const float w_d_rad_s[3], const float wdot_d_rad_s2[3],
+                                 sy_ctl_attitude_out_t *out);
+/* The mixer-parameter checks of sy_ctl_mix. */
+sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params);
+/* sy_ctl_mix on checked parameters and finite thrust and torques. */
+sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
+                            const float tau_n_m[3], sy_ctl_mix_out_t *out);
+
+#endif /* SAFEYAW_CONTROL_INTERNAL_H */
