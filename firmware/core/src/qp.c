@@ -342,6 +342,7 @@ static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, f
         w->r[i][k] = rc[i];
     }
     w->r[k][k] = rho;
+    w->rinv[k] = inv; /* the triangular solves multiply: no division per pass */
 }
 
 /* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
@@ -521,14 +522,14 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             for (i = 0; i < k; i++) {
                 acc -= w->r[i][k] * w->y[i];
             }
-            w->y[k] = acc / w->r[k][k];
+            w->y[k] = acc * w->rinv[k];
         }
         for (k = n - 1; k >= 0; k--) {
             float acc = -w->y[k];
             for (i = k + 1; i < n; i++) {
                 acc -= w->r[k][i] * w->lam_star[i];
             }
-            w->lam_star[k] = acc / w->r[k][k];
+            w->lam_star[k] = acc * w->rinv[k];
             if (fabsf(w->lam_star[k]) > scale) {
                 scale = fabsf(w->lam_star[k]);
             }
@@ -622,7 +623,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                     for (i = k + 1; i < n; i++) {
                         acc -= w->r[k][i] * c[i];
                     }
-                    c[k] = acc / w->r[k][k];
+                    c[k] = acc * w->rinv[k];
                     if (fabsf(c[k]) > scale) {
                         scale = fabsf(c[k]);
                     }

@@ -104,7 +104,7 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (1040 B); contents are scratch between calls.
+/* Caller-owned workspace (1032 B); contents are scratch between calls.
  * CBF row k of the current phase's LDP is m_k = (A_k .* xs) rs_k + m3 e_4,
  * built when it enters the working set; the other rows are stored. */
 typedef struct {
@@ -126,6 +126,7 @@ typedef struct {
     float am[4][4];                /* unit rows of the working set */
     float q[4][4];                 /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
     float r[4][4];                 /* R: upper triangular, M_W^T = Q R */
+    float rinv[4];                 /* 1 / R[k][k] */
     float y[4];                    /* R^-T d_W */
     float lam_star[4];             /* equality-constrained multipliers on W */
 } sy_qp_work_t;
