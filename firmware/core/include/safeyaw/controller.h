@@ -46,6 +46,10 @@
  *     law with w_d = 0 and wdot_d = 0 (sy_ctl_attitude), the mixer
  *     (sy_ctl_mix).
  *
+ * Checks: the inputs and the parameters of every stage (CBF, LQR, CLF,
+ * thrust, attitude, mixer; the perception and QP parameters inside their
+ * stages) are checked once, before any stage runs; the stages then run their
+ * unchecked cores, which still reject non-finite results.
  * Status: a negative status from any stage or from the input checks is
  * returned at once, and *out and *state are left untouched (the work struct
  * is scratch). A non-finite psi_d or Gamma_max from the perception search is

@@ -28,7 +28,14 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 1.3 kB.
+ * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 1032 B.
+ * Speed (exact, the result does not depend on them): a CBF row's unit LDP row
+ * is formed only when it enters the working set (the scan evaluates it from
+ * A_k, its scale and d_k); a CBF row whose d_k exceeds the largest value its
+ * unit row can take at u is skipped unevaluated (far obstacles cost one
+ * compare per pass); a removal refactorises only the columns after it; the
+ * fallback phases start from the previous phase's working set (rows with
+ * negative multipliers leave at the first pass).
  *
  * Infeasible problems (status SY_QP_INFEASIBLE). Only the CBF rows and the box
  * can conflict (delta absorbs the CLF row). The fallback, in two phases:
