@@ -57,13 +57,13 @@ m4:
 	$(MAKE) -C firmware/m4
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check python tests bindings
-	$(VENV)/bin/ruff format --check python tests bindings
+	$(VENV)/bin/ruff check python tests bindings hil
+	$(VENV)/bin/ruff format --check python tests bindings hil
 	$(VENV)/bin/clang-format --dry-run -Werror $$(git ls-files '*.c' '*.h')
 
 format: $(STAMP)
-	$(VENV)/bin/ruff format python tests bindings
-	$(VENV)/bin/ruff check --fix python tests bindings
+	$(VENV)/bin/ruff format python tests bindings hil
+	$(VENV)/bin/ruff check --fix python tests bindings hil
 	$(VENV)/bin/clang-format -i $$(git ls-files '*.c' '*.h')
 
 demo: $(STAMP)

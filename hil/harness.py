@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import queue
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -295,7 +296,7 @@ class CflibTransport:
                 raise LinkTimeoutError(f"no {kind.__name__} from the app in {self._timeout_s} s")
             try:
                 msg = self.channel.replies.get(timeout=left)
-            except Exception:  # queue.Empty
+            except queue.Empty:
                 continue
             if isinstance(msg, P.Ack) and msg.status < 0:
                 self.ack_errors[msg.status] = self.ack_errors.get(msg.status, 0) + 1
@@ -358,6 +359,7 @@ class HilReport:
     wall_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
         return asdict(self)
 
 
