@@ -127,3 +127,21 @@ def test_flash_without_a_radio(tmp_path) -> None:
         flash(binary, "radio://0/80/2M/E7E7E7E7E7", show_progress=False)
     with pytest.raises(UriError):
         flash(binary, "tcp://1.2.3.4")
+
+
+@pytest.mark.filterwarnings("ignore:.*non-interactive.*:UserWarning")
+def test_log_live_plot_runs_headless(tmp_path) -> None:
+    """The --plot path with matplotlib's Agg backend (no window here): the figure gets
+    the logged samples."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with FakeCrazyflie() as fake:
+        rows = log_to_csv(fake.uri, tmp_path / "p.csv", ["syYaw.psiD", "syTime.us"], 10, 0.6, True)
+    fig = plt.gcf()
+    lines = [ax.lines[0] for ax in fig.axes]
+    assert rows > 20 and len(lines) == 2
+    assert all(len(line.get_xdata()) > 5 for line in lines)
+    plt.close(fig)
