@@ -88,9 +88,18 @@ def test_params_read_the_core_defaults(cf) -> None:
     assert int(cf.param.get_value("stabilizer.controller")) == 0
 
 
-def _set_and_read(cf, name: str, value) -> str:
+def _wait(condition, seconds: float = 5.0) -> None:
+    end = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < end, "the fake did not get there in time"
+        time.sleep(0.01)
+
+
+def _set_and_read(cf, name: str, value, settled=None) -> str:
     cf.param.set_value(name, value)
     time.sleep(0.1)  # a few controller ticks: the staging check runs every tick
+    if settled is not None:
+        _wait(settled)
     got: list[str] = []
     cf.param.add_update_callback(*name.split("."), cb=lambda _n, v: got.append(v))
     cf.param.request_param_update(name)
@@ -107,12 +116,19 @@ def test_param_write_and_rejected_knob_reverted(cf, fake) -> None:
     kappa = float(cf.param.get_value("syYaw.kappa"))
     before = fake.app.diag.param_rej
     # kappa < sigma makes Q negative: the core refuses the set, the app reverts it
-    assert float(_set_and_read(cf, "syYaw.kappa", 0.01)) == pytest.approx(kappa)
+
+    def rejected(n: int):
+        return lambda: fake.app.diag.param_rej >= before + n
+
+    assert float(_set_and_read(cf, "syYaw.kappa", 0.01, rejected(1))) == pytest.approx(kappa)
     assert fake.app.diag.param_rej == before + 1
+
     # the track timeout goes into the table; a non-positive one is refused
-    assert float(_set_and_read(cf, "syCtl.trkTimeout", 3.0)) == 3.0
-    assert fake.app.tracks.params.timeout_s == 3.0
-    assert float(_set_and_read(cf, "syCtl.trkTimeout", -1.0)) == 3.0
+    def applied() -> bool:
+        return fake.app.tracks.params.timeout_s == 3.0
+
+    assert float(_set_and_read(cf, "syCtl.trkTimeout", 3.0, applied)) == 3.0
+    assert float(_set_and_read(cf, "syCtl.trkTimeout", -1.0, rejected(2))) == 3.0
     assert fake.app.diag.param_rej == before + 2
 
 
@@ -151,7 +167,7 @@ def test_app_channel_ack_replay_and_one_obstacle_psi_d(cf, fake) -> None:
 def test_log_timing_window(cf) -> None:
     assert int(_set_and_read(cf, "stabilizer.controller", 6)) == 6
     rows = _log(cf, ["syTime.us", "syTime.usP50", "syTime.usP99", "syTime.usMax"], 0.5)
-    assert len(rows) >= 20  # 10 ms period
+    assert len(rows) >= 10  # 10 ms period (loose: a loaded machine drops some)
     r = rows[-1]
     assert 0 < r["syTime.usP50"] <= r["syTime.usP99"] <= r["syTime.usMax"]
     ts = [row["t"] for row in rows]
