@@ -131,3 +131,13 @@ def test_camera_rejects_bad_settings():
         Camera(2.0, 1.0, 8.0)
     with pytest.raises(ValueError, match="range_m"):
         Camera(0.5, -1.0, 8.0)
+
+
+def test_all_round_camera_ignores_the_bearing_not_the_range():
+    """The diagnostic 360 deg sensor: an obstacle behind is seen, one beyond the range not."""
+    obs = np.array([[-1.0, 0.0, 1.0], [0.0, 1.2, 1.0], [2.0, 0.0, 1.0]])
+    fov = Camera(math.radians(43.5), 1.5, 8.0)
+    ring = Camera(math.radians(43.5), 1.5, 8.0, all_round=True)
+    np.testing.assert_array_equal(fov.visible([0, 0, 1], 0.0, obs, 0.1), [False, False, False])
+    np.testing.assert_array_equal(ring.visible([0, 0, 1], 0.0, obs, 0.1), [True, True, False])
+    assert [d.obstacle_id for d in ring.detect(0.0, [0, 0, 1], 0.0, obs, 0.1)] == [0, 1]

@@ -125,6 +125,7 @@ def test_unknown_key_in_file_is_named(tmp_path):
         ("obstacles", "arena_x_m", [1.0, 0.0], r"obstacles\.arena_x_m: must have min < max"),
         ("camera", "half_fov_deg", 120.0, r"camera\.half_fov_deg: must be in \(0, 90\]"),
         ("camera", "range_m", "far", r"camera\.range_m: must be a number"),
+        ("camera", "all_round", 1, r"camera\.all_round: must be true or false"),
         ("safety", "safety_factor", 0.5, r"safety\.safety_factor: must be in \[1, 10\]"),
         ("timing", "physics_dt_s", 0.01, r"timing\.physics_dt_s: must be in \(0, 0\.001\]"),
         ("reference", "laps", 0, r"reference\.laps: must be in \[1, 100\]"),

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Camera", "Detection", "disc_in_fov", "wrap_angle"]
+__all__ = ["Camera", "Detection", "disc_in_fov", "disc_in_range", "wrap_angle"]
 
 
 def wrap_angle(angle_rad):
@@ -83,6 +83,14 @@ class Detection:
     bearing_rad: float
 
 
+def disc_in_range(rel_xy_m: np.ndarray, radius_m: float, range_m: float) -> np.ndarray:
+    """Rules 1 and 3 of the module docstring (outside the disc, whole disc within the
+    range), vectorised over (N, 2) relative centres [m]; (N,) bool."""
+    rel = np.atleast_2d(np.asarray(rel_xy_m, dtype=float))
+    d = np.hypot(rel[:, 0], rel[:, 1])
+    return (d > radius_m) & (d + radius_m <= range_m)
+
+
 def disc_in_fov(
     rel_xy_m: np.ndarray,
     radius_m: float,
@@ -111,10 +119,10 @@ def disc_in_fov(
         True where the whole disc lies inside the wedge and the range.
     """
     rel = np.atleast_2d(np.asarray(rel_xy_m, dtype=float))
-    d = np.hypot(rel[:, 0], rel[:, 1])
-    out = (d > radius_m) & (d + radius_m <= range_m)
+    out = disc_in_range(rel, radius_m, range_m)
     if not np.any(out):
         return out
+    d = np.hypot(rel[:, 0], rel[:, 1])
     phi = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - yaw_rad))
     half_angle = np.arcsin(np.clip(radius_m / np.maximum(d, radius_m), 0.0, 1.0))
     return out & (phi + half_angle <= half_fov_rad)
@@ -135,6 +143,8 @@ class Camera:
         Constant part of the position noise standard deviation, >= 0.
     noise_per_m : float, m/m
         Range-proportional part of the noise standard deviation, >= 0.
+    all_round : bool
+        Diagnostic: detect within the range whatever the bearing (rule 2 off).
     """
 
     def __init__(
@@ -144,6 +154,7 @@ class Camera:
         frame_rate_hz: float,
         noise_std_m: float = 0.0,
         noise_per_m: float = 0.0,
+        all_round: bool = False,
     ) -> None:
         checks = [
             ("half_fov_rad", half_fov_rad, 0.0 < half_fov_rad <= math.pi / 2, "(0, pi/2] rad"),
@@ -160,6 +171,7 @@ class Camera:
         self.frame_rate_hz = float(frame_rate_hz)
         self.noise_std_m = float(noise_std_m)
         self.noise_per_m = float(noise_per_m)
+        self.all_round = bool(all_round)
 
     @property
     def frame_period_s(self) -> float:
@@ -198,6 +210,11 @@ class Camera:
         """
         obs = np.atleast_2d(np.asarray(obstacle_positions_m, dtype=float))
         rel = obs[:, :2] - np.asarray(uav_position_m, dtype=float)[:2]
+        return self._seen(rel, radius_m, yaw_rad)
+
+    def _seen(self, rel, radius_m, yaw_rad):
+        if self.all_round:
+            return disc_in_range(rel, radius_m, self.range_m)
         return disc_in_fov(rel, radius_m, yaw_rad, self.half_fov_rad, self.range_m)
 
     def detect(
@@ -234,7 +251,7 @@ class Camera:
         obs = np.atleast_2d(np.asarray(obstacle_positions_m, dtype=float))
         uav = np.asarray(uav_position_m, dtype=float)
         rel = obs[:, :2] - uav[:2]
-        seen = np.flatnonzero(disc_in_fov(rel, radius_m, yaw_rad, self.half_fov_rad, self.range_m))
+        seen = np.flatnonzero(self._seen(rel, radius_m, yaw_rad))
         noisy = self.noise_std_m > 0.0 or self.noise_per_m > 0.0
         if noisy and rng is None and len(seen):
             raise ValueError("camera noise is on: pass rng (a numpy.random.Generator)")

@@ -92,7 +92,7 @@ from safeyaw.reference.controller import (
     VehicleState,
     YawMethod,
 )
-from safeyaw.sim.camera import disc_in_fov
+from safeyaw.sim.camera import disc_in_fov, disc_in_range
 from safeyaw.sim.obstacles import ObstacleSet
 from safeyaw.sim.plant import list_stepper, make_state, quat_from_yaw
 from safeyaw.sim.scenario import Scenario, min_distance_no_avoidance
@@ -591,9 +591,12 @@ def _metrics(
     cam = scenario.camera
     yaw = _yaw_array(q)
     rel = d[..., :2].reshape(-1, 2)
-    vis = disc_in_fov(
-        rel, obstacles.radius_m, np.repeat(yaw, n), cam.half_fov_rad, cam.range_m
-    ).reshape(len(t), n)
+    if cam.all_round:
+        vis = disc_in_range(rel, obstacles.radius_m, cam.range_m).reshape(len(t), n)
+    else:
+        vis = disc_in_fov(
+            rel, obstacles.radius_m, np.repeat(yaw, n), cam.half_fov_rad, cam.range_m
+        ).reshape(len(t), n)
     rows = np.arange(len(t))
     risky = np.argmin(h, axis=1)
     near = np.argmin(dist, axis=1)

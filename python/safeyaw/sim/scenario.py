@@ -139,6 +139,12 @@ class _Section:
                         f"{self._SECTION}.{name}", f"must be one of {list(spec[1])}, got {value!r}"
                     )
                 v = value
+            elif kind == "bool":
+                if not isinstance(value, bool):
+                    raise ScenarioError(
+                        f"{self._SECTION}.{name}", f"must be true or false, got {value!r}"
+                    )
+                v = value
             elif kind == "str":
                 if not isinstance(value, str):
                     raise ScenarioError(
@@ -449,6 +455,11 @@ class CameraConfig(_Section):
         Range-proportional noise standard deviation, in [0, 1].
     latency_s : float, s
         Capture-to-delivery latency, in [0, 1].
+    all_round : bool
+        Diagnostic only, never the study: detect every obstacle within the range
+        whatever its bearing (a 360 deg sensor with the same range and frame rate), to
+        measure how well the controller avoids with perfect coverage. The controller's
+        perception still uses half_fov_deg. Default false.
     """
 
     half_fov_deg: float = 43.5
@@ -457,6 +468,7 @@ class CameraConfig(_Section):
     noise_std_m: float = 0.0
     noise_per_m: float = 0.0
     latency_s: float = 0.0
+    all_round: bool = False
 
     _SECTION: ClassVar[str] = "camera"
     _SPEC: ClassVar[dict[str, tuple]] = {
@@ -466,6 +478,7 @@ class CameraConfig(_Section):
         "noise_std_m": ("num", 0.0, 1.0),
         "noise_per_m": ("num", 0.0, 1.0),
         "latency_s": ("num", 0.0, 1.0),
+        "all_round": ("bool",),
     }
 
     @property
@@ -476,8 +489,9 @@ class CameraConfig(_Section):
     def camera(self) -> Camera:
         """The :class:`~safeyaw.sim.camera.Camera` with these settings."""
         return Camera(
-            self.half_fov_rad, self.range_m, self.frame_rate_hz, self.noise_std_m, self.noise_per_m
-        )
+            self.half_fov_rad, self.range_m, self.frame_rate_hz, self.noise_std_m,
+            self.noise_per_m, self.all_round,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
