@@ -73,19 +73,30 @@ def _two_obstacles() -> ObstacleSet:
 
 
 def test_obstacles_streams_what_the_camera_sees() -> None:
+    from cflib.crazyflie.log import LogConfig
+
     scenario = load_scenario("infinity")
+    seen: list[dict] = []
     with FakeCrazyflie(flight=ScriptedFlight((0.0, 0.0, 1.0), 0.0)) as fake:
         with connect(fake.uri, timeout_s=15) as cf:
             cf.param.set_value("stabilizer.controller", 6)
+            conf = LogConfig("check", 10)
+            conf.add_variable("syYaw.psiD")
+            conf.add_variable("syQp.nTracks")
+            conf.data_received_cb.add_callback(lambda _ts, data, _c: seen.append(data))
+            cf.log.add_config(conf)
+            conf.start()
             stats = stream_obstacles(cf, scenario, _two_obstacles(), duration_s=1.0)
-            psi_d = fake.app.diag.psi_d_rad
-            tracks = fake.app.diag.n_tracks
+            conf.stop()
+        assert fake.app.tracks.count == 0  # the stream ends with CLEAR
     assert stats.frames == 9  # 8 Hz frames at 0, 0.125, ..., 1.0 s
     assert set(stats.sent) == {0}  # the camera rule: obstacle 1 is outside the wedge
     assert stats.sent[0] >= stats.frames - stats.frames_without_pose - 1
     assert stats.ack_status.get(0, 0) >= stats.detections and stats.track_count == 1
-    assert tracks == 1 and abs(math.degrees(psi_d)) < 0.5  # straight ahead
-    assert fake.app.tracks.count == 0  # the stream ends with CLEAR
+    tracked = [row for row in seen if row["syQp.nTracks"] == 1]
+    assert tracked, "the app never tracked the streamed obstacle"
+    assert max(row["syQp.nTracks"] for row in seen) == 1
+    assert abs(math.degrees(tracked[-1]["syYaw.psiD"])) < 0.5  # straight ahead
 
 
 def test_obstacles_cli_and_missing_app(capsys) -> None:
