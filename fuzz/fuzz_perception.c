@@ -137,7 +137,7 @@ static void check_status(sy_status_t s)
 
 /* Outputs of the array entry points: n values, sentinel-filled before the call. */
 static float in_a[SY_MAX_POIS + 8], in_b[SY_MAX_POIS + 8], out[SY_MAX_POIS + 8];
-static float out_before[SY_MAX_POIS + 8];
+static float out_before[SY_MAX_POIS + 8], out_slope[SY_MAX_POIS + 8];
 
 static void check_array(sy_status_t s, int n, float lo, float hi)
 {
@@ -225,8 +225,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     case 4:
         fz_pois(&f, &pois);
         fz_sensor(&f, &sensor);
-        s = sy_radial_integral(&pois, &sensor, in_a, n, out);
+        s = sy_radial_integral(&pois, &sensor, in_a, n, out, out_slope);
         check_array(s, nn, -FLT_MAX, FLT_MAX); /* finite; H >= 0 up to rounding only */
+        for (int i = 0; s >= 0 && i < nn; i++) {
+            if (!isfinite(out_slope[i])) {
+                fz_fail();
+            }
+        }
         break;
     case 5:
         fz_pois(&f, &pois);

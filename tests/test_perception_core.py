@@ -111,6 +111,33 @@ def test_radial_integral_matches_reference():
 
 
 @pytest.mark.slow
+def test_radial_slope_matches_finite_differences_of_the_reference():
+    """dH/dtheta from the C core (what the Hermite H grid samples) against a fourth-order
+    central difference (step 1e-3 rad, truncation about 1e-6 relative) of the float64
+    reference H, on the flight population; error relative to max |dH_ref| + max H_ref."""
+    from safeyaw.core._ffi import ffi, lib
+    from safeyaw.core.perception import pois_to_c, sensor_to_c
+
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    step = 1e-3
+    for _ in range(1_000):
+        pois, sensor, _, _ = flight_config(rng)
+        theta = rng.uniform(-math.pi, math.pi, 16)
+        h = ffi.new("float[16]")
+        slope = ffi.new("float[16]")
+        values = ffi.new("float[16]", theta.tolist())
+        status = lib.sy_radial_integral(pois_to_c(pois), sensor_to_c(sensor), values, 16, h, slope)
+        assert status == lib.SY_OK
+
+        h_ref = [ref.radial_integral(theta + k * step, pois, sensor) for k in (-2, -1, 0, 1, 2)]
+        fd = (8.0 * (h_ref[3] - h_ref[1]) - (h_ref[4] - h_ref[0])) / (12.0 * step)
+        scale = float(np.max(np.abs(fd)) + np.max(h_ref[2]))
+        worst = max(worst, float(np.max(np.abs(np.array(ffi.unpack(slope, 16)) - fd))) / scale)
+    print(f"max |dH_C - dH_fd| / (max |dH| + max H) = {worst:.2e}")
+    assert worst <= 1e-4
+
+
 def test_desired_yaw_matches_reference_when_unambiguous():
     """psi_d(C) within 0.1 deg of psi_d(reference) whenever the best local maximum of
     Gamma-bar beats the runner-up by more than 1 % (margin from a 1 deg oracle scan), on

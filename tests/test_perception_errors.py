@@ -82,7 +82,7 @@ def test_c_rejects_null_and_nan_psi_prev():
     assert lib.sy_desired_yaw(pois, sensor, search, NAN, work, result) == lib.SY_ERR_NONFINITE
     out = ffi.new("float[1]")
     theta = ffi.new("float[1]", [NAN])
-    assert lib.sy_radial_integral(pois, sensor, theta, 1, out) == lib.SY_ERR_NONFINITE
+    assert lib.sy_radial_integral(pois, sensor, theta, 1, out, out) == lib.SY_ERR_NONFINITE
     tau = ffi.new("float[1]", [-1.0])
     assert lib.sy_confidence(tau, 1, 10.0, 1.0, out) == lib.SY_ERR_RANGE
     unprepared = ffi.new("sy_perception_work_t *")

@@ -150,7 +150,7 @@ class YawSearch:
 
     increment: float = math.radians(9.0)
     penalty: float = 0.0
-    h_step: float = math.radians(4.5)
+    h_step: float = math.radians(9.0)
     max_candidates: int = 4
     search_steps: int = field(init=False, repr=False)
     grid_nodes: int = field(init=False, repr=False)

@@ -42,9 +42,11 @@ SY_INLINE float sy_two_atanh_small(float s)
 
 /* ln(1 + x) = offset + 2 atanh(num / den) with |num / den| <= 0.1716 and den in
  * [1.70, 2.42]: the argument reduction of sy_log1p_fast, on its own so that a caller
- * can fold the division into another one (the H kernel does). Requires x > -1. */
+ * can fold the division into another one (the H kernel does). 1 + x = mant * 2^e with
+ * mant in (0.7, 1.42], and inv_pow2 = 2^-e, so 1 / (1 + x) = inv_pow2 / mant costs the
+ * caller no second division either. Requires x > -1 and 1 + x normal. */
 typedef struct {
-    float num, den, offset;
+    float num, den, offset, mant, inv_pow2;
 } sy_log1p_reduced_t;
 
 SY_INLINE sy_log1p_reduced_t sy_log1p_reduce(float x)
@@ -68,7 +70,10 @@ SY_INLINE sy_log1p_reduced_t sy_log1p_reduce(float x)
         r.num = x;
         r.den = 2.0f + x;
     }
+    r.mant = m;
     r.offset = (float)exponent * SY_LN2;
+    bits = (uint32_t)(127 - exponent) << 23; /* 2^-e: e in [-126, 127] for normal 1 + x */
+    memcpy(&r.inv_pow2, &bits, sizeof r.inv_pow2);
     return r;
 }
 

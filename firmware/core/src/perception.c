@@ -136,7 +136,7 @@ sy_search_t sy_search_default(void)
     sy_search_t search = {
         .increment_rad = 9.0f * (SY_PI / 180.0f), /* the paper's flight setting */
         .penalty = 0.0f,
-        .h_step_rad = 4.5f * (SY_PI / 180.0f), /* resolves realistic peaks to < 0.5 deg */
+        .h_step_rad = 9.0f * (SY_PI / 180.0f), /* Hermite: psi_d within 0.5 deg (README) */
         .max_candidates = 4,
     };
     return search;
@@ -304,13 +304,16 @@ sy_status_t sy_quality(const sy_sensor_t *sensor, const float *delta_rad, int n,
 
 /* Per-point constants of H as a function of c = cos(theta - theta_k), with g = beta r^2,
  * c_k = g + 1 and Q^2 = q^2 / beta = c_k - g c^2 = 1 + g sin^2(theta - theta_k) >= 1:
- *   H_k = a0 ln(1 + x0 - x1 c) + a1 c atan2(e Q, y0 - y1 c) / Q,   e = rho sqrt(beta),
- * which is the paper's H with a = beta, b = -2 beta r c, c_k = beta r^2 + 1, and
- * atan2 in place of arctan of the quotient (its argument's denominator 2c_k + b rho
- * changes sign inside the range). Scaling q by sqrt(beta) saves constants in the loop. */
+ *   H_k = a0 ln(u) + a1 c A / Q,   u = 1 + x0 - x1 c,   A = atan2(e Q, y0 - y1 c),
+ * e = rho sqrt(beta), which is the paper's H with a = beta, b = -2 beta r c,
+ * c_k = beta r^2 + 1, and atan2 in place of arctan of the quotient (its argument's
+ * denominator 2c_k + b rho changes sign inside the range). Differentiating under the
+ * integral (d/dtheta of the density's denominator is 2 beta r r_k s) gives
+ *   dH_k/dtheta = s / Q^2 (a2 (y0 - y1 c) / u - a3 A / Q),   a2 = alpha r rho / c_k,
+ * a3 = a1 c_k, checked against finite differences in tests/c/test_perception.c. */
 typedef struct {
     float cos_theta, sin_theta;
-    float g, y0, y1, e, inv_e, x0, x1, a0, a1;
+    float g, y0, y1, e, inv_e, x0, x1, a0, a1, a2, a3;
 } h_terms_t;
 
 static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
@@ -328,12 +331,15 @@ static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
     t->x1 = 2.0f * beta * r * rho / ck;
     t->a0 = alpha / (2.0f * beta);
     t->a1 = alpha * r / root;
+    t->a2 = alpha * r * rho / ck;
+    t->a3 = t->a1 * ck;
 }
 
-/* One VSQRT and one VDIV per term: the atan2 quotient, 1/Q and the log's reduced
- * argument share one reciprocal. Its factors are bounded: Q >= 1, |x| > e Q where x
- * is a factor, the log's den in [1.7, 2.42]. */
-SY_INLINE float h_term(const h_terms_t *t, float c, float s)
+/* H_k and dH_k/dtheta added to *h and *dh. One VSQRT and one VDIV per term: the atan2
+ * quotient, 1/Q, 1/u and the log's reduced argument share one reciprocal. Its factors
+ * are bounded: Q >= 1, |x| > e Q where x is a factor, the log's den in [1.7, 2.42],
+ * its mantissa in (0.7, 1.42]. */
+SY_INLINE void h_term(const h_terms_t *t, float c, float s, float *h, float *dh)
 {
     const float q2 = 1.0f + t->g * (s * s); /* from sin: >= 1, no cancellation near c = 1 */
     const float q = sqrtf(q2);
@@ -341,8 +347,9 @@ SY_INLINE float h_term(const h_terms_t *t, float c, float s)
     const int steep = fabsf(x) <= t->e * q; /* atan2(e q, x) = pi/2 - atan(x / (e q)) */
     const float den = steep ? q : q * x;
     const sy_log1p_reduced_t log = sy_log1p_reduce(t->x0 - t->x1 * c);
-    const float inv = 1.0f / (den * log.den);
-    const float inv_den = log.den * inv;
+    const float log_den = log.den * log.mant;
+    const float inv = 1.0f / (den * log_den);
+    const float inv_den = log_den * inv;
     float ratio, base, inv_q; /* atan2(e q, x) = base + atan(ratio), in (0, pi) */
     if (steep) {
         inv_q = inv_den;
@@ -353,13 +360,16 @@ SY_INLINE float h_term(const h_terms_t *t, float c, float s)
         ratio = t->e * q2 * inv_den;
         base = (x > 0.0f) ? 0.0f : SY_PI;
     }
-    const float angle = base + sy_atan_unit(ratio);
-    const float log1p = log.offset + sy_two_atanh_small(log.num * (den * inv));
-    return t->a0 * log1p + t->a1 * c * angle * inv_q;
+    const float angle_q = (base + sy_atan_unit(ratio)) * inv_q;
+    const float den_inv = den * inv; /* 1 / (log.den mant) */
+    const float log_u = log.offset + sy_two_atanh_small(log.num * (log.mant * den_inv));
+    const float inv_u = log.den * den_inv * log.inv_pow2;
+    *h += t->a0 * log_u + t->a1 * c * angle_q;
+    *dh += s * (inv_q * inv_q) * (t->a2 * x * inv_u - t->a3 * angle_q);
 }
 
 sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
-                               const float *theta_rad, int n, float *h)
+                               const float *theta_rad, int n, float *h, float *dh_dtheta)
 {
     sy_status_t status = check_pois(pois);
     if (status == SY_OK) {
@@ -379,16 +389,17 @@ sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
         return status;
     }
     for (int i = 0; i < n; i++) {
-        h[i] = 0.0f;
-    }
-    for (int k = 0; k < pois->count; k++) {
-        h_terms_t t;
-        h_terms(pois, k, sensor->range_m, &t);
-        for (int i = 0; i < n; i++) {
-            float c, s;
-            sy_sincos(theta_rad[i], &c, &s);
-            h[i] +=
-                h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta);
+        float c, s, sum = 0.0f, slope = 0.0f;
+        sy_sincos(theta_rad[i], &c, &s);
+        for (int k = 0; k < pois->count; k++) {
+            h_terms_t t;
+            h_terms(pois, k, sensor->range_m, &t);
+            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta, &sum,
+                   &slope);
+        }
+        h[i] = sum;
+        if (dh_dtheta) {
+            dh_dtheta[i] = slope;
         }
     }
     return SY_OK;
@@ -424,112 +435,161 @@ SY_INLINE grid_point_t locate_angle(const sy_perception_work_t *work, float thet
     return locate(work, (int)whole, x - whole);
 }
 
-/* Fourth-order cumulative integration: the cubic through nodes j-1..j+2 integrated
- * over [j, j+u] has weights w[0..3](u) on f[j-1..j+2]; at u = 1 they are
- * (-1, 13, 13, -1) / 24. The cubic's value at j+u (the slope of the integral) has
- * the Lagrange weights l[0..3](u). */
-SY_INLINE void cubic_weights(float u, float w[4], float *l)
+/* Cubic Hermite interpolation of a channel on cell [j, j + 1] from (f_j, d_j, f_j+1,
+ * d_j+1), where d is the derivative times the H step. w[0..3](u) integrate the cubic
+ * over [j, j + u] (in steps); at u = 1 they are (1/2, 1/12, 1/2, -1/12). l[0..3](u)
+ * interpolate it at j + u (the slope of the integral). Hermite, unlike a cubic
+ * through four values, matches H's analytic slope: about 10x smaller error at the same
+ * step, so H needs half the samples. */
+SY_INLINE void hermite_weights(float u, float w[4], float *l)
 {
-    const float u2 = u * u, u3 = u2 * u, u4 = u2 * u2;
-    w[0] = -(0.25f * u4 - u3 + u2) * (1.0f / 6.0f);
-    w[1] = (0.25f * u4 - (2.0f / 3.0f) * u3 - 0.5f * u2 + 2.0f * u) * 0.5f;
-    w[2] = -(0.25f * u4 - (1.0f / 3.0f) * u3 - u2) * 0.5f;
-    w[3] = (0.25f * u4 - 0.5f * u2) * (1.0f / 6.0f);
+    const float u2 = u * u, u3 = u2 * u;
+    w[0] = u - u3 + 0.5f * u3 * u;
+    w[1] = u2 * (0.5f - (2.0f / 3.0f) * u + 0.25f * u2);
+    w[2] = u3 * (1.0f - 0.5f * u);
+    w[3] = u3 * (0.25f * u - (1.0f / 3.0f));
     if (l) {
-        l[0] = -u * (u - 1.0f) * (u - 2.0f) * (1.0f / 6.0f);
-        l[1] = (u + 1.0f) * (u - 1.0f) * (u - 2.0f) * 0.5f;
-        l[2] = -(u + 1.0f) * u * (u - 2.0f) * 0.5f;
-        l[3] = (u + 1.0f) * u * (u - 1.0f) * (1.0f / 6.0f);
+        l[0] = 1.0f + u2 * (2.0f * u - 3.0f);
+        l[1] = u * (1.0f - u) * (1.0f - u);
+        l[2] = u2 * (3.0f - 2.0f * u);
+        l[3] = u2 * (u - 1.0f);
     }
 }
 
-/* A window edge on the H grid: its cell, whole turns below -pi, and the weights (times
- * the H step) that integrate the cubic over its partial cell. In the grid search the
- * fraction repeats every `period` points, so the weights are computed once per repeat. */
+/* Gamma combines the channel integrals as scale (cos psi Wc + sin psi Ws - cos kappa W0)
+ * (binary: W0), from Q(psi - theta) = scale (cos(psi - theta) - cos kappa). On a partial
+ * cell, that combination of the channel interpolants depends on H and d alone: at node
+ * n it has value a_n H_n and scaled slope b_n H_n + a_n d_n, with
+ * a_n = cos(theta_n - psi) - cos kappa and b_n = -sin(theta_n - psi) times the step
+ * (binary: 1 and 0). An edge so needs 4 weights k on (H_j, d_j, H_j+1, d_j+1), not 4 per
+ * channel, and they depend on theta_j - psi only: the grid search computes them once
+ * per repeat. */
 typedef struct {
     int cell;   /* [0, M) */
     int turns;  /* whole turns below -pi */
-    float w[4]; /* cubic_weights of the fraction, times the H step */
+    float k[4]; /* weights of the partial-cell integral on (H_j, d_j, H_j+1, d_j+1) */
 } edge_t;
 
-SY_INLINE edge_t edge_at(const sy_perception_work_t *work, grid_point_t p, float *l)
+/* a_n and b_n at nodes cell and cell + 1 for the window around psi. */
+SY_INLINE void node_coefficients(const sy_perception_work_t *work, int cell, float cos_psi,
+                                 float sin_psi, float a[2], float b[2])
 {
+    int index = SY_TRIG_TABLE_SIZE / 2 + cell * work->table_stride; /* node angle */
+    for (int n = 0; n < 2; n++) {
+        if (index >= SY_TRIG_TABLE_SIZE) {
+            index -= SY_TRIG_TABLE_SIZE;
+        }
+        a[n] = 1.0f;
+        b[n] = 0.0f;
+        if (work->quality != SY_QUALITY_BINARY) {
+            const float c = sy_cos_table[index], s = sy_sin_table[index];
+            a[n] = (cos_psi * c + sin_psi * s) - work->cos_kappa;
+            b[n] = (sin_psi * c - cos_psi * s) * work->step_rad;
+        }
+        index += work->table_stride;
+    }
+}
+
+/* The edge at grid point p of the window around psi (cos_psi, sin_psi). */
+SY_INLINE edge_t edge_at(const sy_perception_work_t *work, grid_point_t p, float cos_psi,
+                         float sin_psi)
+{
+    const float step = work->step_rad;
+    float w[4], a[2], b[2];
+    hermite_weights(p.u, w, 0);
+    node_coefficients(work, p.cell, cos_psi, sin_psi, a, b);
     edge_t e;
     e.cell = p.cell;
     e.turns = p.turns;
-    cubic_weights(p.u, e.w, l);
-    for (int i = 0; i < 4; i++) {
-        e.w[i] *= work->step_rad;
+    for (int n = 0; n < 2; n++) {
+        e.k[2 * n] = (w[2 * n] * a[n] + w[2 * n + 1] * b[n]) * step;
+        e.k[2 * n + 1] = w[2 * n + 1] * a[n] * step;
     }
     return e;
 }
 
-/* Integral of channel i (H, H cos, H sin) over the window [lo, hi]. Row node[j + 1] is
- * node j, so an edge's stencil j-1 .. j+2 is rows j .. j+3, and the integral from -pi to
- * node j (columns 3-5, compensation in 6-8) sits in row j + 1. The large terms are
- * combined first and the compensations added after, so the rounding error scales with
- * the window, not with the whole turn: a narrow camera needs that. */
-SY_INLINE float window_sum(const sy_perception_work_t *work, const edge_t *lo, const edge_t *hi,
-                           int i)
+/* The partial-cell integral of Gamma's combination, before the quality scale. */
+SY_INLINE float edge_part(const sy_perception_work_t *work, const edge_t *e)
 {
-    const float(*total) = work->node[work->grid_nodes + 1];
-    const float (*a)[9] = work->node + lo->cell;
-    const float (*b)[9] = work->node + hi->cell;
+    const float (*f)[SY_NODE_COLUMNS] = work->node + e->cell;
+    return e->k[0] * f[0][0] + e->k[1] * f[0][3] + e->k[2] * f[1][0] + e->k[3] * f[1][3];
+}
+
+/* Integral of channel i (H, H cos, H sin) from node lo to node hi plus `turns` turns.
+ * Row j holds the integral from -pi to node j (columns 6-8, compensation in 9-11) and
+ * row M the integral over a turn. The large terms are combined first and the
+ * compensations after, so the rounding error scales with the window, not with the
+ * whole turn: a narrow camera needs that. */
+SY_INLINE float node_integral(const sy_perception_work_t *work, int lo, int hi, float turns, int i)
+{
+    const float *total = work->node[work->grid_nodes];
+    const float *a = work->node[lo], *b = work->node[hi];
+    const float big = (turns * total[6 + i] - a[6 + i]) + b[6 + i];
+    const float small = (turns * total[9 + i] - a[9 + i]) + b[9 + i];
+    return big + small;
+}
+
+/* Gamma between the two edges, before the quality scale; *turning (if not NULL) gets
+ * -sin psi Wc + cos psi Ws between the edge nodes, the integrated d/dpsi of the
+ * combination. */
+SY_INLINE float window_gamma(const sy_perception_work_t *work, const edge_t *lo, const edge_t *hi,
+                             float cos_psi, float sin_psi, float *turning)
+{
     const float turns = (float)(hi->turns - lo->turns);
-    const float big = (turns * total[3 + i] - a[1][3 + i]) + b[1][3 + i];
-    const float partial_lo =
-        lo->w[0] * a[0][i] + lo->w[1] * a[1][i] + lo->w[2] * a[2][i] + lo->w[3] * a[3][i];
-    const float partial_hi =
-        hi->w[0] * b[0][i] + hi->w[1] * b[1][i] + hi->w[2] * b[2][i] + hi->w[3] * b[3][i];
-    const float small = (turns * total[6 + i] - a[1][6 + i]) + b[1][6 + i];
-    return big + ((small + partial_hi) - partial_lo);
-}
-
-/* Channel i at an edge from its Lagrange weights l: the slope of its integral. */
-SY_INLINE float edge_value(const sy_perception_work_t *work, const edge_t *e, const float l[4],
-                           int i)
-{
-    const float (*f)[9] = work->node + e->cell;
-    return l[0] * f[0][i] + l[1] * f[1][i] + l[2] * f[2][i] + l[3] * f[3][i];
-}
-
-/* Gamma (eq. ObjectiveFunction4) for the window [lo, hi] around psi, and optionally
- * dGamma/dpsi, from the window integrals and the channels at the edges. */
-SY_INLINE float window_objective(const sy_perception_work_t *work, grid_point_t lo_point,
-                                 grid_point_t hi_point, float cos_psi, float sin_psi, float *slope)
-{
-    float l_lo[4], l_hi[4];
-    const edge_t lo = edge_at(work, lo_point, slope ? l_lo : 0);
-    const edge_t hi = edge_at(work, hi_point, slope ? l_hi : 0);
-    float d[3] = {0.0f, 0.0f, 0.0f}; /* channel at hi minus at lo */
-    if (slope) {
-        for (int i = 0; i < 3; i++) {
-            d[i] = edge_value(work, &hi, l_hi, i) - edge_value(work, &lo, l_lo, i);
-        }
-    }
-    const float w0 = window_sum(work, &lo, &hi, 0);
+    const float w0 = node_integral(work, lo->cell, hi->cell, turns, 0);
+    const float partial = edge_part(work, hi) - edge_part(work, lo);
     if (work->quality == SY_QUALITY_BINARY) {
-        if (slope) {
-            *slope = d[0];
-        }
-        return w0;
+        return w0 + partial;
     }
-    const float wc = window_sum(work, &lo, &hi, 1), ws = window_sum(work, &lo, &hi, 2);
-    const float scale = work->quality_scale;
-    if (slope) {
-        *slope = scale * (cos_psi * (ws + d[1]) + sin_psi * (d[2] - wc) - work->cos_kappa * d[0]);
+    const float wc = node_integral(work, lo->cell, hi->cell, turns, 1);
+    const float ws = node_integral(work, lo->cell, hi->cell, turns, 2);
+    if (turning) {
+        *turning = cos_psi * ws - sin_psi * wc;
     }
-    return scale * (cos_psi * wc + sin_psi * ws - work->cos_kappa * w0);
+    return ((cos_psi * wc + sin_psi * ws) - work->cos_kappa * w0) + partial;
 }
 
-/* Window edges psi -+ sigma as grid points, for any psi. */
+/* d/dpsi of the partial-cell terms at the edge at p: the combination's value there
+ * (interpolation weights l) plus the integral (weights w) of its d/dpsi, whose a_n, b_n
+ * are -b_n / step and (a_n + cos kappa) step. */
+static float edge_slope(const sy_perception_work_t *work, grid_point_t p, float cos_psi,
+                        float sin_psi)
+{
+    const float (*f)[SY_NODE_COLUMNS] = work->node + p.cell;
+    const float step = work->step_rad;
+    const int binary = work->quality == SY_QUALITY_BINARY;
+    float w[4], l[4], a[2], b[2];
+    hermite_weights(p.u, w, l);
+    node_coefficients(work, p.cell, cos_psi, sin_psi, a, b);
+    float value = 0.0f, turning = 0.0f;
+    for (int n = 0; n < 2; n++) {
+        const float h = f[n][0], d = f[n][3];
+        value += l[2 * n] * (a[n] * h) + l[2 * n + 1] * (b[n] * h + a[n] * d);
+        const float da = binary ? 0.0f : -b[n] / step;
+        const float db = binary ? 0.0f : (a[n] + work->cos_kappa) * step;
+        turning += w[2 * n] * (da * h) + w[2 * n + 1] * (db * h + da * d);
+    }
+    return value + turning * step;
+}
+
+/* Gamma (eq. ObjectiveFunction4) and optionally dGamma/dpsi at any psi. */
 static float objective_at(const sy_perception_work_t *work, float psi_rad, float *slope)
 {
     const float psi = sy_wrap_pi(psi_rad); /* Gamma is 2 pi periodic; keeps locate() in range */
-    float c, s;
-    sy_sincos(psi, &c, &s);
-    return window_objective(work, locate_angle(work, psi - work->half_fov_rad),
-                            locate_angle(work, psi + work->half_fov_rad), c, s, slope);
+    float cos_psi, sin_psi;
+    sy_sincos(psi, &cos_psi, &sin_psi);
+    const grid_point_t lo_point = locate_angle(work, psi - work->half_fov_rad);
+    const grid_point_t hi_point = locate_angle(work, psi + work->half_fov_rad);
+    const edge_t lo = edge_at(work, lo_point, cos_psi, sin_psi);
+    const edge_t hi = edge_at(work, hi_point, cos_psi, sin_psi);
+    const float scale = (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
+    float turning = 0.0f;
+    const float gamma = scale * window_gamma(work, &lo, &hi, cos_psi, sin_psi, &turning);
+    if (slope) {
+        *slope = scale * (turning + (edge_slope(work, hi_point, cos_psi, sin_psi) -
+                                     edge_slope(work, lo_point, cos_psi, sin_psi)));
+    }
+    return gamma;
 }
 
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
@@ -560,12 +620,13 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     work->quality = sensor->quality;
 
     /* Columns 1 and 2 hold the node cosines and sines first, and are scaled by H last. */
-    float (*f)[9] = work->node + 1;     /* f[j]: node j */
-    int index = SY_TRIG_TABLE_SIZE / 2; /* node 0 is theta = -pi */
+    float (*f)[SY_NODE_COLUMNS] = work->node; /* f[j]: node j */
+    int index = SY_TRIG_TABLE_SIZE / 2;       /* node 0 is theta = -pi */
     for (int j = 0; j < m; j++) {
         f[j][0] = 0.0f;
         f[j][1] = sy_cos_table[index];
         f[j][2] = sy_sin_table[index];
+        f[j][3] = 0.0f;
         index += stride;
         if (index >= SY_TRIG_TABLE_SIZE) {
             index -= SY_TRIG_TABLE_SIZE;
@@ -577,39 +638,41 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
         }
         h_terms_t t;
         h_terms(pois, k, sensor->range_m, &t);
-        float (*node)[9] = f;
-        const float (*end)[9] = f + m;
+        float (*node)[SY_NODE_COLUMNS] = f;
+        const float (*end)[SY_NODE_COLUMNS] = f + m;
         do { /* m >= SY_MIN_GRID: one loop branch per node */
             const float c = (*node)[1], s = (*node)[2]; /* cos, sin of the node angle */
-            (*node)[0] +=
-                h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta);
+            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta,
+                   &(*node)[0], &(*node)[3]);
         } while (++node < end);
     }
-    for (int j = 0; j < m; j++) {
-        f[j][1] *= f[j][0];
-        f[j][2] *= f[j][0];
+    const float step = work->step_rad;
+    for (int j = 0; j < m; j++) { /* the channels and their slopes times the step */
+        const float h = f[j][0], c = f[j][1], s = f[j][2];
+        const float dh = f[j][3] * step, h_step = h * step;
+        f[j][1] = h * c;
+        f[j][2] = h * s;
+        f[j][3] = dh;
+        f[j][4] = dh * c - h_step * s;
+        f[j][5] = dh * s + h_step * c;
     }
-    const float weight = work->step_rad * (1.0f / 24.0f);
+    for (int i = 0; i < 6; i++) {
+        f[m][i] = f[0][i]; /* periodic copy of node 0 */
+    }
+    const float half = 0.5f * step, twelfth = step * (1.0f / 12.0f);
     for (int i = 0; i < 3; i++) {
-        f[-1][i] = f[m - 1][i]; /* periodic copies of nodes M-1, 0, 1 */
-        f[m][i] = f[0][i];
-        f[m + 1][i] = f[1][i];
         float sum = 0.0f, lost = 0.0f; /* Kahan summation: the integral is sum - lost */
-        float a = f[-1][i], b = f[0][i], c = f[1][i]; /* nodes j-1, j, j+1: one load per node */
-        f[0][3 + i] = 0.0f;
         f[0][6 + i] = 0.0f;
+        f[0][9 + i] = 0.0f;
         int j = 0;
-        do {
-            const float d = f[j + 2][i];
-            const float term = weight * (13.0f * (b + c) - (a + d)) - lost;
+        do { /* each cell's Hermite integral, from w at u = 1 */
+            const float term =
+                (half * (f[j][i] + f[j + 1][i]) + twelfth * (f[j][3 + i] - f[j + 1][3 + i])) - lost;
             const float next = sum + term;
             lost = (next - sum) - term;
             sum = next;
-            f[j + 1][3 + i] = sum;
-            f[j + 1][6 + i] = -lost;
-            a = b;
-            b = c;
-            c = d;
+            f[j + 1][6 + i] = sum;
+            f[j + 1][9 + i] = -lost;
         } while (++j < m);
     }
     return SY_OK;
@@ -749,7 +812,9 @@ SY_INLINE void edge_advance(edge_t *e, int cells, int m)
     }
 }
 
-/* Gamma-bar on the search grid; returns the largest Gamma (without penalty). */
+/* Gamma-bar on the search grid; returns the largest Gamma (without penalty). Points r,
+ * r + period, ... share their edges' fractions and offsets from psi, hence the edge
+ * weights; each point then costs the node integrals and two 4-term edge parts. */
 static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int steps, float *grid)
 {
     const sy_perception_work_t *work = g->work;
@@ -768,27 +833,20 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     const int sigma_int = (int)sigma_whole;
     const float sigma_frac = sigma_quanta - sigma_whole;
     const float step = SY_TWO_PI / (float)steps;
-    const int binary = work->quality == SY_QUALITY_BINARY;
-    const float scale = binary ? 1.0f : work->quality_scale;
-    const float cos_kappa = work->cos_kappa;
+    const float scale = (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
     float gamma_max = -INFINITY;
     for (int r = 0; r < period && r < steps; r++) {
         const int quanta = r * search_stride; /* psi_r = -pi + quanta * 0.5 deg */
+        int index = (quanta + SY_TRIG_TABLE_SIZE / 2) % SY_TRIG_TABLE_SIZE;
         const grid_point_t lo_point = (sigma_frac > 0.0f)
                                           ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
                                           : locate(work, quanta - sigma_int, 0.0f);
-        edge_t lo = edge_at(work, lo_point, 0);
-        edge_t hi = edge_at(work, locate(work, quanta + sigma_int, sigma_frac), 0);
-        int index = (quanta + SY_TRIG_TABLE_SIZE / 2) % SY_TRIG_TABLE_SIZE;
+        edge_t lo = edge_at(work, lo_point, sy_cos_table[index], sy_sin_table[index]);
+        edge_t hi = edge_at(work, locate(work, quanta + sigma_int, sigma_frac), sy_cos_table[index],
+                            sy_sin_table[index]);
         for (int i = r; i < steps; i += period) {
-            const float w0 = window_sum(work, &lo, &hi, 0);
-            float gamma = w0;
-            if (!binary) {
-                const float wc = window_sum(work, &lo, &hi, 1);
-                const float ws = window_sum(work, &lo, &hi, 2);
-                gamma =
-                    scale * (sy_cos_table[index] * wc + sy_sin_table[index] * ws - cos_kappa * w0);
-            }
+            const float gamma =
+                scale * window_gamma(work, &lo, &hi, sy_cos_table[index], sy_sin_table[index], 0);
             grid[i] = gamma;
             gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
             edge_advance(&lo, advance, m);

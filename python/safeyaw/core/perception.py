@@ -164,7 +164,7 @@ def radial_integral(theta: np.ndarray | float, pois: PointsOfInterest, sensor: S
     x, shape = _angles("theta", theta)
     out = np.empty_like(x)
     status = lib.sy_radial_integral(
-        pois_to_c(pois), sensor_to_c(sensor), _buffer(x), len(x), _buffer(out)
+        pois_to_c(pois), sensor_to_c(sensor), _buffer(x), len(x), _buffer(out), ffi.NULL
     )
     check(status, "radial_integral")
     return _out(out, shape)

@@ -9,9 +9,10 @@
  * Numerics (see README "Perception numerics"):
  *  - H uses atan2 instead of the paper's arctan of a quotient, which is wrong
  *    by pi wherever 2c + b*rho < 0 (obstacle inside the range, large beta).
- *  - H is sampled once per call on a uniform grid; Gamma at any psi comes from
- *    fourth-order cumulative integrals of H, H cos(theta), H sin(theta), so
- *    the whole search grid costs O(1) per point.
+ *  - H and its analytic slope are sampled once per call on a uniform grid;
+ *    Gamma at any psi comes from cumulative integrals of the cubic Hermite
+ *    interpolants of H, H cos(theta), H sin(theta), so the whole search grid
+ *    costs O(1) per point.
  *  - The best grid local maxima are refined by successive parabolic steps on
  *    the same interpolant, so psi_d is not limited to the search increment.
  * Angle steps (H sampling and search increment) must be multiples of 0.5 deg
@@ -51,21 +52,23 @@ typedef struct {
 
 /* Caller-owned workspace: H sampled on the grid and its cumulative integrals. */
 typedef struct {
-    int grid_nodes;                           /* M: samples of H on [-pi, pi) */
-    int table_stride;                         /* grid step in 0.5 deg table entries */
-    float step_rad;                           /* 2 pi / M [rad] */
-    float half_fov_rad;                       /* copied from the sensor [rad] */
-    float cos_kappa;                          /* cos(kappa) */
-    float quality_scale;                      /* 1 / (1 - cos kappa), from 2 sin^2(kappa/2) */
-    int quality;                              /* sy_quality_t */
-    float node[SY_MAX_GRID + 3][9];           /* row j + 1 is node j (-1 .. M+1, periodic copies
-                                                 at both ends): H, H cos(theta), H sin(theta),
-                                                 their integrals from -pi to the node, and the
-                                                 integrals' Kahan compensations */
-    float gamma_grid[SY_MAX_SEARCH];          /* Gamma-bar on the search grid */
-    int candidate_index[SY_MAX_CANDIDATES];   /* grid maxima to refine, best first */
-    float candidate_value[SY_MAX_CANDIDATES]; /* their grid-parabola vertex values */
-    sy_pois_t pois;                           /* points built by sy_perception_step */
+    int grid_nodes;                               /* M: samples of H on [-pi, pi) */
+    int table_stride;                             /* grid step in 0.5 deg table entries */
+    float step_rad;                               /* 2 pi / M [rad] */
+    float half_fov_rad;                           /* copied from the sensor [rad] */
+    float cos_kappa;                              /* cos(kappa) */
+    float quality_scale;                          /* 1 / (1 - cos kappa), from 2 sin^2(kappa/2) */
+    int quality;                                  /* sy_quality_t */
+    float node[SY_MAX_GRID + 1][SY_NODE_COLUMNS]; /* row j is node j, row M repeats node 0:
+                                                     H, H cos(theta), H sin(theta), their
+                                                     slopes times the H step, their
+                                                     integrals from -pi to the node (row M:
+                                                     over a turn) and the integrals' Kahan
+                                                     compensations */
+    float gamma_grid[SY_MAX_SEARCH];              /* Gamma-bar on the search grid */
+    int candidate_index[SY_MAX_CANDIDATES];       /* grid maxima to refine, best first */
+    float candidate_value[SY_MAX_CANDIDATES];     /* their grid-parabola vertex values */
+    sy_pois_t pois;                               /* points built by sy_perception_step */
 } sy_perception_work_t;
 
 typedef struct {
@@ -109,9 +112,10 @@ sy_status_t sy_density(const sy_pois_t *pois, const float *r_m, const float *the
                        float *phi);
 /* Eqs. BinaryQualityFunction / PolarQualityFunction at n offsets psi - theta. */
 sy_status_t sy_quality(const sy_sensor_t *sensor, const float *delta_rad, int n, float *q);
-/* H(theta) = int_0^rho Phi(r, theta) r dr, analytic, at n angles. */
+/* H(theta) = int_0^rho Phi(r, theta) r dr, analytic, at n angles, and its slope
+ * dH/dtheta (as the H grid samples it) when dh_dtheta is not NULL. */
 sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
-                               const float *theta_rad, int n, float *h);
+                               const float *theta_rad, int n, float *h, float *dh_dtheta);
 /* Sample H on the grid of search->h_step_rad and build the cumulative sums. */
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
                                  const sy_search_t *search, sy_perception_work_t *work);
