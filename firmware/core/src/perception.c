@@ -470,7 +470,7 @@ typedef struct {
     float k[4]; /* weights of the partial-cell integral on (H_j, d_j, H_j+1, d_j+1) */
 } edge_t;
 
-/* a_n and b_n at nodes cell and cell + 1 for the window around psi. */
+/* a_n and b_n / step (= sin(psi - theta_n); binary: 1 and 0) at nodes cell, cell + 1. */
 SY_INLINE void node_coefficients(const sy_perception_work_t *work, int cell, float cos_psi,
                                  float sin_psi, float a[2], float b[2])
 {
@@ -484,7 +484,7 @@ SY_INLINE void node_coefficients(const sy_perception_work_t *work, int cell, flo
         if (work->quality != SY_QUALITY_BINARY) {
             const float c = sy_cos_table[index], s = sy_sin_table[index];
             a[n] = (cos_psi * c + sin_psi * s) - work->cos_kappa;
-            b[n] = (sin_psi * c - cos_psi * s) * work->step_rad;
+            b[n] = sin_psi * c - cos_psi * s;
         }
         index += work->table_stride;
     }
@@ -502,7 +502,7 @@ SY_INLINE edge_t edge_at(const sy_perception_work_t *work, grid_point_t p, float
     e.cell = p.cell;
     e.turns = p.turns;
     for (int n = 0; n < 2; n++) {
-        e.k[2 * n] = (w[2 * n] * a[n] + w[2 * n + 1] * b[n]) * step;
+        e.k[2 * n] = (w[2 * n] * a[n] + w[2 * n + 1] * (b[n] * step)) * step;
         e.k[2 * n + 1] = w[2 * n + 1] * a[n] * step;
     }
     return e;
@@ -533,12 +533,12 @@ SY_INLINE float node_integral(const sy_perception_work_t *work, int lo, int hi, 
  * -sin psi Wc + cos psi Ws between the edge nodes, the integrated d/dpsi of the
  * combination. */
 SY_INLINE float window_gamma(const sy_perception_work_t *work, const edge_t *lo, const edge_t *hi,
-                             float cos_psi, float sin_psi, float *turning)
+                             float cos_psi, float sin_psi, float *turning, int binary)
 {
     const float turns = (float)(hi->turns - lo->turns);
     const float w0 = node_integral(work, lo->cell, hi->cell, turns, 0);
     const float partial = edge_part(work, hi) - edge_part(work, lo);
-    if (work->quality == SY_QUALITY_BINARY) {
+    if (binary) {
         return w0 + partial;
     }
     const float wc = node_integral(work, lo->cell, hi->cell, turns, 1);
@@ -564,32 +564,58 @@ static float edge_slope(const sy_perception_work_t *work, grid_point_t p, float 
     float value = 0.0f, turning = 0.0f;
     for (int n = 0; n < 2; n++) {
         const float h = f[n][0], d = f[n][3];
-        value += l[2 * n] * (a[n] * h) + l[2 * n + 1] * (b[n] * h + a[n] * d);
-        const float da = binary ? 0.0f : -b[n] / step;
-        const float db = binary ? 0.0f : (a[n] + work->cos_kappa) * step;
-        turning += w[2 * n] * (da * h) + w[2 * n + 1] * (db * h + da * d);
+        value += l[2 * n] * (a[n] * h) + l[2 * n + 1] * (b[n] * step * h + a[n] * d);
+        if (!binary) { /* d/dpsi: a_n -> -b_n / step, b_n -> (a_n + cos kappa) step */
+            turning += w[2 * n] * (-b[n] * h) +
+                       w[2 * n + 1] * ((a[n] + work->cos_kappa) * step * h - b[n] * d);
+        }
     }
     return value + turning * step;
 }
 
-/* Gamma (eq. ObjectiveFunction4) and optionally dGamma/dpsi at any psi. */
-static float objective_at(const sy_perception_work_t *work, float psi_rad, float *slope)
+/* The window edges around psi as grid points, with cos and sin of psi. */
+typedef struct {
+    grid_point_t lo, hi;
+    float cos_psi, sin_psi;
+} window_t;
+
+SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad)
 {
     const float psi = sy_wrap_pi(psi_rad); /* Gamma is 2 pi periodic; keeps locate() in range */
-    float cos_psi, sin_psi;
-    sy_sincos(psi, &cos_psi, &sin_psi);
-    const grid_point_t lo_point = locate_angle(work, psi - work->half_fov_rad);
-    const grid_point_t hi_point = locate_angle(work, psi + work->half_fov_rad);
-    const edge_t lo = edge_at(work, lo_point, cos_psi, sin_psi);
-    const edge_t hi = edge_at(work, hi_point, cos_psi, sin_psi);
-    const float scale = (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
+    window_t w;
+    sy_sincos(psi, &w.cos_psi, &w.sin_psi);
+    w.lo = locate_angle(work, psi - work->half_fov_rad);
+    w.hi = locate_angle(work, psi + work->half_fov_rad);
+    return w;
+}
+
+SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
+{
+    return (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
+}
+
+/* Gamma (eq. ObjectiveFunction4) at any psi. */
+static float objective_at(const sy_perception_work_t *work, float psi_rad)
+{
+    const window_t w = window_around(work, psi_rad);
+    const edge_t lo = edge_at(work, w.lo, w.cos_psi, w.sin_psi);
+    const edge_t hi = edge_at(work, w.hi, w.cos_psi, w.sin_psi);
+    return quality_scale_of(work) * window_gamma(work, &lo, &hi, w.cos_psi, w.sin_psi, 0,
+                                                 work->quality == SY_QUALITY_BINARY);
+}
+
+/* dGamma/dpsi at any psi: -sin psi Wc + cos psi Ws (binary: 0) plus the edge terms. */
+static float objective_slope(const sy_perception_work_t *work, float psi_rad)
+{
+    const window_t w = window_around(work, psi_rad);
     float turning = 0.0f;
-    const float gamma = scale * window_gamma(work, &lo, &hi, cos_psi, sin_psi, &turning);
-    if (slope) {
-        *slope = scale * (turning + (edge_slope(work, hi_point, cos_psi, sin_psi) -
-                                     edge_slope(work, lo_point, cos_psi, sin_psi)));
+    if (work->quality != SY_QUALITY_BINARY) {
+        const float turns = (float)(w.hi.turns - w.lo.turns);
+        turning = w.cos_psi * node_integral(work, w.lo.cell, w.hi.cell, turns, 2) -
+                  w.sin_psi * node_integral(work, w.lo.cell, w.hi.cell, turns, 1);
     }
-    return gamma;
+    return quality_scale_of(work) * (turning + (edge_slope(work, w.hi, w.cos_psi, w.sin_psi) -
+                                                edge_slope(work, w.lo, w.cos_psi, w.sin_psi)));
 }
 
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
@@ -696,7 +722,7 @@ sy_status_t sy_objective_eval(const sy_perception_work_t *work, const float *psi
         return status;
     }
     for (int i = 0; i < n; i++) {
-        gamma[i] = objective_at(work, psi_rad[i], 0);
+        gamma[i] = objective_at(work, psi_rad[i]);
     }
     return SY_OK;
 }
@@ -710,28 +736,31 @@ typedef struct {
     int evaluations;
 } penalised_t;
 
-/* Eq. ObjectiveFunction5 (wrapped angle difference) and its slope. */
-static float gamma_bar(penalised_t *g, float psi, float *slope)
+/* Eq. ObjectiveFunction5 (wrapped angle difference), and its slope. */
+static float gamma_bar(penalised_t *g, float psi)
 {
     const float d = sy_wrap_pi(psi - g->psi_prev);
     g->evaluations++;
-    const float value = objective_at(g->work, psi, slope);
-    *slope -= 2.0f * g->penalty * d;
-    return value - g->penalty * d * d;
+    return objective_at(g->work, psi) - g->penalty * d * d;
+}
+
+static float gamma_bar_slope(penalised_t *g, float psi)
+{
+    const float d = sy_wrap_pi(psi - g->psi_prev);
+    g->evaluations++;
+    return objective_slope(g->work, psi) - 2.0f * g->penalty * d;
 }
 
 /* Root of the slope of Gamma-bar in [a, b] (slope(a) > 0 > slope(b)) by the Illinois
- * variant of regula falsi; returns the abscissa and its value in *value. */
-static float refine(penalised_t *g, float a, float slope_a, float b, float slope_b, float *value)
+ * variant of regula falsi, on slopes alone. */
+static float refine(penalised_t *g, float a, float slope_a, float b, float slope_b)
 {
-    const float tolerance = 2e-5f; /* rad: about 0.001 deg */
+    const float tolerance = 1e-4f; /* rad: about 0.006 deg, far below the 0.5 deg target */
     float x = a;
-    float fx = 0.0f;
     int side = 0;
     for (int iteration = 0; iteration < 10; iteration++) {
         const float next = (slope_a * b - slope_b * a) / (slope_a - slope_b);
-        float slope;
-        fx = gamma_bar(g, next, &slope);
+        const float slope = gamma_bar_slope(g, next);
         const int converged = fabsf(next - x) < tolerance || slope == 0.0f;
         x = next;
         if (converged) {
@@ -749,7 +778,6 @@ static float refine(penalised_t *g, float a, float slope_a, float b, float slope
             side = -1;
         }
     }
-    *value = fx;
     return x;
 }
 
@@ -812,13 +840,38 @@ SY_INLINE void edge_advance(edge_t *e, int cells, int m)
     }
 }
 
+/* The grid points of one repeat: i = first, first + period, ... < steps, whose psi is
+ * table entry `index` for the first and advances by index_step entries (the edges by
+ * `cells`). `binary` is a constant at each call, so the loop is specialised per quality.
+ * Writes Gamma to grid[i]; returns the largest. */
+SY_INLINE float search_residue(const sy_perception_work_t *work, edge_t lo, edge_t hi, int first,
+                               int period, int steps, int index, int index_step, int cells,
+                               float *grid, int binary)
+{
+    const int m = work->grid_nodes;
+    const float scale = binary ? 1.0f : work->quality_scale;
+    float gamma_max = -INFINITY;
+    for (int i = first; i < steps; i += period) {
+        const float gamma = scale * window_gamma(work, &lo, &hi, sy_cos_table[index],
+                                                 sy_sin_table[index], 0, binary);
+        grid[i] = gamma;
+        gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
+        edge_advance(&lo, cells, m);
+        edge_advance(&hi, cells, m);
+        index += index_step;
+        if (index >= SY_TRIG_TABLE_SIZE) {
+            index -= SY_TRIG_TABLE_SIZE;
+        }
+    }
+    return gamma_max;
+}
+
 /* Gamma-bar on the search grid; returns the largest Gamma (without penalty). Points r,
  * r + period, ... share their edges' fractions and offsets from psi, hence the edge
  * weights; each point then costs the node integrals and two 4-term edge parts. */
 static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int steps, float *grid)
 {
     const sy_perception_work_t *work = g->work;
-    const int m = work->grid_nodes;
     int divisor = search_stride, rest = work->table_stride; /* gcd of the two strides */
     while (rest != 0) {
         const int next = divisor % rest;
@@ -833,7 +886,6 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     const int sigma_int = (int)sigma_whole;
     const float sigma_frac = sigma_quanta - sigma_whole;
     const float step = SY_TWO_PI / (float)steps;
-    const float scale = (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
     float gamma_max = -INFINITY;
     for (int r = 0; r < period && r < steps; r++) {
         const int quanta = r * search_stride; /* psi_r = -pi + quanta * 0.5 deg */
@@ -841,21 +893,15 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
         const grid_point_t lo_point = (sigma_frac > 0.0f)
                                           ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
                                           : locate(work, quanta - sigma_int, 0.0f);
-        edge_t lo = edge_at(work, lo_point, sy_cos_table[index], sy_sin_table[index]);
-        edge_t hi = edge_at(work, locate(work, quanta + sigma_int, sigma_frac), sy_cos_table[index],
-                            sy_sin_table[index]);
-        for (int i = r; i < steps; i += period) {
-            const float gamma =
-                scale * window_gamma(work, &lo, &hi, sy_cos_table[index], sy_sin_table[index], 0);
-            grid[i] = gamma;
-            gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
-            edge_advance(&lo, advance, m);
-            edge_advance(&hi, advance, m);
-            index += index_step;
-            if (index >= SY_TRIG_TABLE_SIZE) {
-                index -= SY_TRIG_TABLE_SIZE;
-            }
-        }
+        const edge_t lo = edge_at(work, lo_point, sy_cos_table[index], sy_sin_table[index]);
+        const edge_t hi = edge_at(work, locate(work, quanta + sigma_int, sigma_frac),
+                                  sy_cos_table[index], sy_sin_table[index]);
+        const float top = (work->quality == SY_QUALITY_BINARY)
+                              ? search_residue(work, lo, hi, r, period, steps, index, index_step,
+                                               advance, grid, 1)
+                              : search_residue(work, lo, hi, r, period, steps, index, index_step,
+                                               advance, grid, 0);
+        gamma_max = (top > gamma_max) ? top : gamma_max;
     }
     if (g->penalty > 0.0f) { /* eq. ObjectiveFunction5, in its own pass */
         for (int i = 0; i < steps; i++) {
@@ -911,22 +957,24 @@ sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
         if (work->candidate_value[n] < value_best - SY_CANDIDATE_MARGIN * fabsf(value_best)) {
             continue; /* cannot win: its grid parabola peaks far below the best */
         }
-        const float psi = -SY_PI + (float)work->candidate_index[n] * step;
-        float slope, value;
+        const int index = work->candidate_index[n];
+        const float psi = -SY_PI + (float)index * step;
         float x = psi;
-        value = gamma_bar(&g, psi, &slope);
+        float value = work->gamma_grid[index]; /* Gamma-bar there, from the grid */
+        const float slope = gamma_bar_slope(&g, psi);
         if (slope > 0.0f) {
-            float slope_end;
-            gamma_bar(&g, psi + step, &slope_end);
+            const float slope_end = gamma_bar_slope(&g, psi + step);
             if (slope_end < 0.0f) {
-                x = refine(&g, psi, slope, psi + step, slope_end, &value);
+                x = refine(&g, psi, slope, psi + step, slope_end);
             }
         } else if (slope < 0.0f) {
-            float slope_end;
-            gamma_bar(&g, psi - step, &slope_end);
+            const float slope_end = gamma_bar_slope(&g, psi - step);
             if (slope_end > 0.0f) {
-                x = refine(&g, psi - step, slope_end, psi, slope, &value);
+                x = refine(&g, psi - step, slope_end, psi, slope);
             }
+        }
+        if (x != psi) {
+            value = gamma_bar(&g, x);
         }
         if (value > value_best) {
             value_best = value;
