@@ -13,8 +13,8 @@
  *    Gamma at any psi comes from cumulative integrals of the cubic Hermite
  *    interpolants of H, H cos(theta), H sin(theta), so the whole search grid
  *    costs O(1) per point.
- *  - The best grid local maxima are refined by successive parabolic steps on
- *    the same interpolant, so psi_d is not limited to the search increment.
+ *  - The best grid local maxima are refined by regula falsi on the exact slope
+ *    of the same interpolant, so psi_d is not limited to the search increment.
  * Angle steps (H sampling and search increment) must be multiples of 0.5 deg
  * that divide 360 deg, so node cosines come from one const table.
  */
