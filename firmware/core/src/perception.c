@@ -508,45 +508,62 @@ SY_INLINE edge_t edge_at(const sy_perception_work_t *work, grid_point_t p, float
     return e;
 }
 
-/* The partial-cell integral of Gamma's combination, before the quality scale. */
-SY_INLINE float edge_part(const sy_perception_work_t *work, const edge_t *e)
-{
-    const float (*f)[SY_NODE_COLUMNS] = work->node + e->cell;
-    return e->k[0] * f[0][0] + e->k[1] * f[0][3] + e->k[2] * f[1][0] + e->k[3] * f[1][3];
-}
-
-/* Integral of channel i (H, H cos, H sin) from node lo to node hi plus `turns` turns.
+/* The window integral of channel i (H, H cos, H sin) between the edge rows a and b.
  * Row j holds the integral from -pi to node j (columns 6-8, compensation in 9-11) and
- * row M the integral over a turn. The large terms are combined first and the
- * compensations after, so the rounding error scales with the window, not with the
- * whole turn: a narrow camera needs that. */
-SY_INLINE float node_integral(const sy_perception_work_t *work, int lo, int hi, float turns, int i)
+ * row M the integral over a turn; offset[i], offset[3 + i] are the whole turns between
+ * the edges times row M's. The large terms are combined first and the compensations
+ * after, so the rounding error scales with the window, not with the whole turn: a
+ * narrow camera needs that. */
+SY_INLINE float rows_integral(const float *a, const float *b, const float offset[6], int i)
 {
-    const float *total = work->node[work->grid_nodes];
-    const float *a = work->node[lo], *b = work->node[hi];
-    const float big = (turns * total[6 + i] - a[6 + i]) + b[6 + i];
-    const float small = (turns * total[9 + i] - a[9 + i]) + b[9 + i];
+    const float big = (offset[i] - a[6 + i]) + b[6 + i];
+    const float small = (offset[3 + i] - a[9 + i]) + b[9 + i];
     return big + small;
 }
 
-/* Gamma between the two edges, before the quality scale; *turning (if not NULL) gets
+/* Partial-cell integral of Gamma's combination at an edge in row `row` (weights k). */
+SY_INLINE float rows_part(const float *row, const float k[4])
+{
+    return k[0] * row[0] + k[1] * row[3] + k[2] * row[SY_NODE_COLUMNS] +
+           k[3] * row[SY_NODE_COLUMNS + 3];
+}
+
+/* Gamma before the quality scale between edge rows a and b; *turning (if not NULL) gets
  * -sin psi Wc + cos psi Ws between the edge nodes, the integrated d/dpsi of the
  * combination. */
-SY_INLINE float window_gamma(const sy_perception_work_t *work, const edge_t *lo, const edge_t *hi,
-                             float cos_psi, float sin_psi, float *turning, int binary)
+SY_INLINE float rows_gamma(const sy_perception_work_t *work, const float *a, const float *b,
+                           const float offset[6], const float k_lo[4], const float k_hi[4],
+                           float cos_psi, float sin_psi, float *turning, int binary)
 {
-    const float turns = (float)(hi->turns - lo->turns);
-    const float w0 = node_integral(work, lo->cell, hi->cell, turns, 0);
-    const float partial = edge_part(work, hi) - edge_part(work, lo);
+    const float w0 = rows_integral(a, b, offset, 0);
+    const float partial = rows_part(b, k_hi) - rows_part(a, k_lo);
     if (binary) {
         return w0 + partial;
     }
-    const float wc = node_integral(work, lo->cell, hi->cell, turns, 1);
-    const float ws = node_integral(work, lo->cell, hi->cell, turns, 2);
+    const float wc = rows_integral(a, b, offset, 1);
+    const float ws = rows_integral(a, b, offset, 2);
     if (turning) {
         *turning = cos_psi * ws - sin_psi * wc;
     }
     return ((cos_psi * wc + sin_psi * ws) - work->cos_kappa * w0) + partial;
+}
+
+/* offset[6] for `turns` whole turns between the edges. */
+SY_INLINE void turn_offsets(const sy_perception_work_t *work, int turns, float offset[6])
+{
+    const float *total = work->node[work->grid_nodes];
+    for (int i = 0; i < 6; i++) {
+        offset[i] = (float)turns * total[6 + i];
+    }
+}
+
+SY_INLINE float window_gamma(const sy_perception_work_t *work, const edge_t *lo, const edge_t *hi,
+                             float cos_psi, float sin_psi, float *turning, int binary)
+{
+    float offset[6];
+    turn_offsets(work, hi->turns - lo->turns, offset);
+    return rows_gamma(work, work->node[lo->cell], work->node[hi->cell], offset, lo->k, hi->k,
+                      cos_psi, sin_psi, turning, binary);
 }
 
 /* d/dpsi of the partial-cell terms at the edge at p: the combination's value there
@@ -610,12 +627,27 @@ static float objective_slope(const sy_perception_work_t *work, float psi_rad)
     const window_t w = window_around(work, psi_rad);
     float turning = 0.0f;
     if (work->quality != SY_QUALITY_BINARY) {
-        const float turns = (float)(w.hi.turns - w.lo.turns);
-        turning = w.cos_psi * node_integral(work, w.lo.cell, w.hi.cell, turns, 2) -
-                  w.sin_psi * node_integral(work, w.lo.cell, w.hi.cell, turns, 1);
+        float offset[6];
+        turn_offsets(work, w.hi.turns - w.lo.turns, offset);
+        const float *a = work->node[w.lo.cell], *b = work->node[w.hi.cell];
+        turning =
+            w.cos_psi * rows_integral(a, b, offset, 2) - w.sin_psi * rows_integral(a, b, offset, 1);
     }
     return quality_scale_of(work) * (turning + (edge_slope(work, w.hi, w.cos_psi, w.sin_psi) -
                                                 edge_slope(work, w.lo, w.cos_psi, w.sin_psi)));
+}
+
+/* A node's row from (H, cos theta, sin theta, dH/dtheta) to the channels H, H cos,
+ * H sin and their slopes times the step. */
+SY_INLINE void node_channels(float *row, float step)
+{
+    const float h = row[0], c = row[1], s = row[2];
+    const float dh = row[3] * step, h_step = h * step;
+    row[1] = h * c;
+    row[2] = h * s;
+    row[3] = dh;
+    row[4] = dh * c - h_step * s;
+    row[5] = dh * s + h_step * c;
 }
 
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
@@ -673,14 +705,8 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
         } while (++node < end);
     }
     const float step = work->step_rad;
-    for (int j = 0; j < m; j++) { /* the channels and their slopes times the step */
-        const float h = f[j][0], c = f[j][1], s = f[j][2];
-        const float dh = f[j][3] * step, h_step = h * step;
-        f[j][1] = h * c;
-        f[j][2] = h * s;
-        f[j][3] = dh;
-        f[j][4] = dh * c - h_step * s;
-        f[j][5] = dh * s + h_step * c;
+    for (int j = 0; j < m; j++) {
+        node_channels(f[j], step);
     }
     for (int i = 0; i < 6; i++) {
         f[m][i] = f[0][i]; /* periodic copy of node 0 */
@@ -831,15 +857,6 @@ static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, in
     return found;
 }
 
-SY_INLINE void edge_advance(edge_t *e, int cells, int m)
-{
-    e->cell += cells;
-    if (e->cell >= m) {
-        e->cell -= m;
-        e->turns++;
-    }
-}
-
 /* The grid points of one repeat: i = first, first + period, ... < steps, whose psi is
  * table entry `index` for the first and advances by index_step entries (the edges by
  * `cells`). `binary` is a constant at each call, so the loop is specialised per quality.
@@ -848,16 +865,32 @@ SY_INLINE float search_residue(const sy_perception_work_t *work, edge_t lo, edge
                                int period, int steps, int index, int index_step, int cells,
                                float *grid, int binary)
 {
-    const int m = work->grid_nodes;
     const float scale = binary ? 1.0f : work->quality_scale;
+    const float *begin = work->node[0], *end = work->node[work->grid_nodes];
+    const int row_step = cells * SY_NODE_COLUMNS;
+    const float *a = work->node[lo.cell], *b = work->node[hi.cell];
+    int turns = hi.turns - lo.turns;
+    float offset[6];
+    turn_offsets(work, turns, offset);
     float gamma_max = -INFINITY;
     for (int i = first; i < steps; i += period) {
-        const float gamma = scale * window_gamma(work, &lo, &hi, sy_cos_table[index],
-                                                 sy_sin_table[index], 0, binary);
+        const float gamma = scale * rows_gamma(work, a, b, offset, lo.k, hi.k, sy_cos_table[index],
+                                               sy_sin_table[index], 0, binary);
         grid[i] = gamma;
         gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
-        edge_advance(&lo, cells, m);
-        edge_advance(&hi, cells, m);
+        a += row_step;
+        b += row_step;
+        if (a >= end || b >= end) { /* an edge passes -pi: rare, so recompute the offsets */
+            if (a >= end) {
+                a -= end - begin;
+                turns--;
+            }
+            if (b >= end) {
+                b -= end - begin;
+                turns++;
+            }
+            turn_offsets(work, turns, offset);
+        }
         index += index_step;
         if (index >= SY_TRIG_TABLE_SIZE) {
             index -= SY_TRIG_TABLE_SIZE;
