@@ -313,7 +313,7 @@ sy_status_t sy_quality(const sy_sensor_t *sensor, const float *delta_rad, int n,
  * a3 = a1 c_k, checked against finite differences in tests/c/test_perception.c. */
 typedef struct {
     float cos_theta, sin_theta;
-    float g, y0, y1, e, inv_e, x0, x1, a0, a1, a2, a3;
+    float g, y0, y1, e, x0, x1, a0, a1, a2, a3;
 } h_terms_t;
 
 static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
@@ -326,7 +326,6 @@ static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
     t->y0 = ck;
     t->y1 = beta * r * rho;
     t->e = rho * root;
-    t->inv_e = 1.0f / t->e;
     t->x0 = beta * rho * rho / ck;
     t->x1 = 2.0f * beta * r * rho / ck;
     t->a0 = alpha / (2.0f * beta);
@@ -344,26 +343,22 @@ SY_INLINE void h_term(const h_terms_t *t, float c, float s, float *h, float *dh)
     const float q2 = 1.0f + t->g * (s * s); /* from sin: >= 1, no cancellation near c = 1 */
     const float q = sqrtf(q2);
     const float x = t->y0 - t->y1 * c;
-    const int steep = fabsf(x) <= t->e * q; /* atan2(e q, x) = pi/2 - atan(x / (e q)) */
-    const float den = steep ? q : q * x;
+    const float y = t->e * q;
+    /* atan2(y, x) = base + atan(n / d), |n / d| <= 1: steep (|x| <= y) as pi/2 - atan(x / y) */
+    const int steep = fabsf(x) <= y;
+    const float n = steep ? -x : y;
+    const float d = steep ? y : x;
+    const float base = steep ? SY_HALF_PI : ((x > 0.0f) ? 0.0f : SY_PI);
     const sy_log1p_reduced_t log = sy_log1p_reduce(t->x0 - t->x1 * c);
     const float log_den = log.den * log.mant;
-    const float inv = 1.0f / (den * log_den);
-    const float inv_den = log_den * inv;
-    float ratio, base, inv_q; /* atan2(e q, x) = base + atan(ratio), in (0, pi) */
-    if (steep) {
-        inv_q = inv_den;
-        ratio = -x * inv_den * t->inv_e;
-        base = SY_HALF_PI;
-    } else {
-        inv_q = x * inv_den;
-        ratio = t->e * q2 * inv_den;
-        base = (x > 0.0f) ? 0.0f : SY_PI;
-    }
-    const float angle_q = (base + sy_atan_unit(ratio)) * inv_q;
-    const float den_inv = den * inv; /* 1 / (log.den mant) */
+    const float qd = q * d;
+    const float inv = 1.0f / (qd * log_den);
+    const float inv_qd = log_den * inv;
+    const float angle_q = (base + sy_atan_unit(n * q * inv_qd)) * (d * inv_qd);
+    const float den_inv = qd * inv; /* 1 / (log.den mant) */
     const float log_u = log.offset + sy_two_atanh_small(log.num * (log.mant * den_inv));
     const float inv_u = log.den * den_inv * log.inv_pow2;
+    const float inv_q = d * inv_qd;
     *h += t->a0 * log_u + t->a1 * c * angle_q;
     *dh += s * (inv_q * inv_q) * (t->a2 * x * inv_u - t->a3 * angle_q);
 }
@@ -781,7 +776,7 @@ static float gamma_bar_slope(penalised_t *g, float psi)
  * variant of regula falsi, on slopes alone. */
 static float refine(penalised_t *g, float a, float slope_a, float b, float slope_b)
 {
-    const float tolerance = 1e-4f; /* rad: about 0.006 deg, far below the 0.5 deg target */
+    const float tolerance = 5e-4f; /* rad: about 0.03 deg, far below the 0.5 deg target */
     float x = a;
     int side = 0;
     for (int iteration = 0; iteration < 10; iteration++) {
