@@ -709,18 +709,24 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     const float half = 0.5f * step, twelfth = step * (1.0f / 12.0f);
     for (int i = 0; i < 3; i++) {
         float sum = 0.0f, lost = 0.0f; /* Kahan summation: the integral is sum - lost */
+        float value = f[0][i], slope = f[0][3 + i];
         f[0][6 + i] = 0.0f;
         f[0][9 + i] = 0.0f;
-        int j = 0;
+        float *row = f[1];
+        const float *end = f[m + 1];
         do { /* each cell's Hermite integral, from w at u = 1 */
+            const float next_value = row[i], next_slope = row[3 + i];
             const float term =
-                (half * (f[j][i] + f[j + 1][i]) + twelfth * (f[j][3 + i] - f[j + 1][3 + i])) - lost;
+                (half * (value + next_value) + twelfth * (slope - next_slope)) - lost;
             const float next = sum + term;
             lost = (next - sum) - term;
             sum = next;
-            f[j + 1][6 + i] = sum;
-            f[j + 1][9 + i] = -lost;
-        } while (++j < m);
+            row[6 + i] = sum;
+            row[9 + i] = -lost;
+            value = next_value;
+            slope = next_slope;
+            row += SY_NODE_COLUMNS;
+        } while (row < end);
     }
     return SY_OK;
 }
