@@ -837,18 +837,22 @@ static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, in
     const float *grid = work->gamma_grid;
     int found = 0;
     int best_index = 0;
+    float best = grid[0];
+    float left = grid[steps - 1], centre = grid[0]; /* carried along: one load per point */
     for (int i = 0; i < steps; i++) {
-        const float left = grid[(i == 0) ? steps - 1 : i - 1];
         const float right = grid[(i + 1 == steps) ? 0 : i + 1];
-        if (grid[i] > grid[best_index]) {
+        if (centre > best) {
+            best = centre;
             best_index = i;
         }
-        if (grid[i] >= left && grid[i] > right) {
-            const float den = left - 2.0f * grid[i] + right;
+        if (centre >= left && centre > right) {
+            const float den = left - 2.0f * centre + right;
             const float shift = (den < 0.0f) ? 0.5f * (left - right) / den : 0.0f;
-            found = insert_candidate(work, found, capacity, i,
-                                     grid[i] - 0.25f * (left - right) * shift);
+            found =
+                insert_candidate(work, found, capacity, i, centre - 0.25f * (left - right) * shift);
         }
+        left = centre;
+        centre = right;
     }
     if (found == 0) { /* flat everywhere: take the grid argmax */
         work->candidate_index[0] = best_index;
