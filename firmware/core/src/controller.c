@@ -35,7 +35,7 @@ SY_ALWAYS_INLINE float sy_ctrl_nan3(const float *x)
 }
 
 /* Severity order of the degraded statuses: the more severe one wins. */
-static int sy_ctrl_rank(sy_status_t s)
+SY_ALWAYS_INLINE int sy_ctrl_rank(sy_status_t s)
 {
     switch (s) {
     case SY_OK: return 0;
@@ -45,7 +45,7 @@ static int sy_ctrl_rank(sy_status_t s)
     }
 }
 
-static sy_status_t sy_ctrl_worse(sy_status_t a, sy_status_t b)
+SY_ALWAYS_INLINE sy_status_t sy_ctrl_worse(sy_status_t a, sy_status_t b)
 {
     return sy_ctrl_rank(b) > sy_ctrl_rank(a) ? b : a;
 }
@@ -521,7 +521,7 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
 
 /* Stage helpers for the dispatcher: fold a stage status into work->status;
  * 1 if the step must stop (negative status, kept in work->status). */
-static int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
+SY_ALWAYS_INLINE int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
 {
     if (s < 0) {
         work->status = s;
