@@ -202,7 +202,7 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
     /* Unit rows +-e_j: m = +-e_j, s = xs_j, d = (+-bound -+ x0_j) / xs_j. */
     for (j = 0; j < 3; j++) {
         const int up = ROW_UPPER(0, j), lo = ROW_LOWER(0, j);
-        const float inv = 1.0f / w->xs[j];
+        const float inv = w->sh[j]; /* 1 / xs_j */
         for (k = 0; k < 4; k++) {
             w->mfix[up][k] = 0.0f;
             w->mfix[lo][k] = 0.0f;
@@ -231,10 +231,12 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
     int k, j;
     for (j = 0; j < 3; j++) {
         w->x0[j] = p->mu_d[j];
-        w->xs[j] = 1.0f / sqrtf(p->h_diag[j]);
+        w->sh[j] = j == 0 || !iso ? sqrtf(p->h_diag[j]) : sh0;
+        w->xs[j] = j == 0 || !iso ? 1.0f / w->sh[j] : w->xs[0];
     }
     w->x0[3] = 0.0f;
-    w->xs[3] = 1.0f / sqrtf(p->xi);
+    w->sh[3] = sqrtf(p->xi);
+    w->xs[3] = 1.0f / w->sh[3];
     w->m3 = 0.0f;
     for (k = 0; k < p->n_cbf; k++) {
         float rs;
@@ -262,12 +264,11 @@ static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lif
 {
     const float half = sqrtf(0.5f); /* |(n_k, -1)| = sqrt(2) */
     int k, j;
-    for (j = 0; j < 3; j++) {
-        w->x0[j] = p->mu_d[j];
+    for (j = 0; j < 4; j++) {
+        w->x0[j] = j < 3 ? p->mu_d[j] : -lift;
         w->xs[j] = 1.0f;
+        w->sh[j] = 1.0f;
     }
-    w->x0[3] = -lift;
-    w->xs[3] = 1.0f;
     w->m3 = -half;
     for (k = 0; k < p->n_cbf; k++) {
         if (!(w->norm[k] > 0.0f)) {

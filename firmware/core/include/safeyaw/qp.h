@@ -28,7 +28,7 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 1032 B.
+ * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 1048 B.
  * Speed (exact, the result does not depend on them): a CBF row's unit LDP row
  * is formed only when it enters the working set (the scan evaluates it from
  * A_k, its scale and d_k); a CBF row whose d_k exceeds the largest value its
@@ -111,12 +111,13 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (1032 B); contents are scratch between calls.
+/* Caller-owned workspace (1048 B); contents are scratch between calls.
  * CBF row k of the current phase's LDP is m_k = (A_k .* xs) rs_k + m3 e_4,
  * built when it enters the working set; the other rows are stored. */
 typedef struct {
     float x0[4];                   /* unconstrained minimiser of the current phase */
     float xs[4];                   /* D^-1/2: x = x0 + xs .* u */
+    float sh[4];                   /* D^1/2 = 1 / xs */
     float m3;                      /* 4th entry of every unit CBF row of the phase */
     float norm[SY_MAX_OBSTACLES];  /* |A_k|, 0 for null rows */
     float slack[SY_MAX_OBSTACLES]; /* b_k - A_k . mu_d [b units] */
