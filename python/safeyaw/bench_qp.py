@@ -212,6 +212,34 @@ def daqp_solve(q: dict[str, object], with_setup: bool = False) -> tuple[int, np.
     return int(flag), np.asarray(x), float(t)
 
 
+def daqp_fallback_time(q: dict[str, object], relax: float) -> float:
+    """DAQP's solve_time [s] for the two fallback QPs of ``qp.h`` on an infeasible
+    problem: phase 1 (least uniform violation t of the unit CBF rows inside the box,
+    cost 1/2 |mu - mu_d|^2 + 1/2 (t + T)^2) and phase 2 (the problem with every CBF row
+    relaxed by |A_k| ``relax``, the C solver's own t_relax)."""
+    import daqp
+
+    A = np.asarray(q["A_cbf"])
+    b = np.asarray(q["b_cbf"])
+    norm = np.linalg.norm(A, axis=1)
+    live = np.max(np.abs(A), axis=1) >= 1e-9 if len(A) else np.zeros(0, bool)
+    mu_d, lo, hi = (np.asarray(q[k]) for k in ("mu_d", "mu_min", "mu_max"))
+    reach = np.linalg.norm(np.maximum(np.abs(mu_d - lo), np.abs(mu_d - hi)))
+    lift = 100.0 * (1.0 + reach)  # SY_QP_LIFT (1 + R)
+    k = int(live.sum())
+    rows = np.zeros((k, 4))
+    rows[:, :3] = A[live] / norm[live, None]
+    rows[:, 3] = -1.0
+    bu = np.concatenate([hi, [1e30], b[live] / norm[live]])
+    bl = np.concatenate([lo, [-1e30], np.full(k, -1e30)])
+    f = -np.append(mu_d, -lift)
+    _, _, _, info = daqp.solve(np.eye(4), f, rows, bu, bl, np.zeros(len(bu), dtype=np.int32))
+    relaxed = dict(q)
+    relaxed["A_cbf"] = A[live]
+    relaxed["b_cbf"] = b[live] + norm[live] * relax
+    return float(info["solve_time"]) + daqp_solve(relaxed)[2]
+
+
 def _c_ns(probs: np.ndarray, rounds: int = 7) -> tuple[float, np.ndarray]:
     """Best-of-rounds wall time of one C batch call, per problem [ns], and the results."""
     from safeyaw.core.qp import solve_batch
@@ -233,7 +261,9 @@ def run(repeats: int = 2000, seed: int = 7) -> str:
     once per batch); DAQP's is its own ``solve_time`` (setup excluded), the best of 3
     per problem, averaged over the same problems. "all" includes the infeasible
     problems, where C runs its two fallback phases and DAQP only detects
-    infeasibility; "feasible" is the like-for-like ratio. The C time includes its
+    infeasibility; "DAQP+fallback" adds DAQP's time for the same two fallback QPs
+    (:func:`daqp_fallback_time`), the like-for-like figure for "all"; "feasible" is
+    like for like by construction. The C time includes its
     setup (row scaling, one sqrt and one division per CBF row), so DAQP's setup+solve
     is listed too. Timings on a loaded host
     are noisy: compare ratios measured in one run.
@@ -242,8 +272,10 @@ def run(repeats: int = 2000, seed: int = 7) -> str:
         f"== host: sy_qp_solve ns per solve (float32 C, one batch call) vs DAQP's own "
         f"solve_time (float64), {repeats} scenario problems per N, same run",
         "   all: every problem (C runs its fallback on the infeasible ones, DAQP only "
-        "flags them); feas: the feasible ones",
+        "flags them); DAQP+fallback: DAQP also solves the two fallback QPs of qp.h there "
+        "(like for like); feas: the feasible ones",
         f"{'N':>3} {'infeas':>6} {'C ns all':>9} {'DAQP ns all':>11} {'ratio':>6} "
+        f"{'DAQP+fallback':>13} {'ratio':>6} "
         f"{'C ns feas':>10} {'DAQP ns feas':>12} {'ratio':>6} {'DAQP+setup feas':>15} "
         f"{'ratio':>6} {'C iters mean/max':>17}",
     ]
@@ -254,6 +286,12 @@ def run(repeats: int = 2000, seed: int = 7) -> str:
         c_feas, _ = _c_ns(probs[feasible])
         d = np.array([min(daqp_solve(problem_arrays(r))[2] for _ in range(3)) for r in probs])
         d_all, d_feas = d.mean() * 1e9, d[feasible].mean() * 1e9
+        # Like for like: on the infeasible problems DAQP also solves the two fallback QPs.
+        fb = d.copy()
+        for i in np.nonzero(~feasible)[0]:
+            q, relax = problem_arrays(probs[i]), float(res["cbf_relax"][i])
+            fb[i] += min(daqp_fallback_time(q, relax) for _ in range(3))
+        d_fb = fb.mean() * 1e9
         ds = np.array(
             [
                 min(daqp_solve(problem_arrays(r), with_setup=True)[2] for _ in range(3))
@@ -264,7 +302,8 @@ def run(repeats: int = 2000, seed: int = 7) -> str:
         it = res["iterations"]
         lines.append(
             f"{n:>3} {int((~feasible).sum()):>6} {c_all:>9.0f} {d_all:>11.0f} "
-            f"{c_all / d_all:>6.2f} {c_feas:>10.0f} {d_feas:>12.0f} {c_feas / d_feas:>6.2f} "
+            f"{c_all / d_all:>6.2f} {d_fb:>13.0f} {c_all / d_fb:>6.2f} "
+            f"{c_feas:>10.0f} {d_feas:>12.0f} {c_feas / d_feas:>6.2f} "
             f"{ds_feas:>15.0f} {c_feas / ds_feas:>6.2f} "
             f"{f'{it.mean():.1f}/{it.max()}':>17}"
         )
