@@ -161,18 +161,16 @@ sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const f
                                  const float a_d_m_s2[3], float mu_d_m_s2[3])
 {
     float e[6], mu[3];
-    int i, j;
+    int i;
 
     for (i = 0; i < 3; i++) {
         e[i] = r_d_m[i] - r_m[i];
         e[i + 3] = v_d_m_s[i] - v_m_s[i];
     }
-    for (i = 0; i < 3; i++) {
-        float s = a_d_m_s2[i];
-        for (j = 0; j < 6; j++) {
-            s += params->k[i][j] * e[j];
-        }
-        mu[i] = s;
+    for (i = 0; i < 3; i++) { /* written out: -Os keeps the inner loop rolled */
+        const float *k = params->k[i];
+        mu[i] = a_d_m_s2[i] + k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3] + k[4] * e[4] +
+                k[5] * e[5];
     }
     if (!sy_all_finite(mu, 3)) {
         return SY_ERR_NONFINITE;
@@ -515,7 +513,7 @@ sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
                             const float tau_n_m[3], sy_ctl_mix_out_t *out)
 {
     float a, k, inv_a, inv_k, fmax, t, tx, ty, tz, span_rp, lam, hi, scale;
-    float rp[4], yw[4], d[4], f[4];
+    float rp[4], yw[4], f[4];
     int flags = 0, i;
 
     a = params->arm_m * 0.70710678118f;
@@ -549,15 +547,13 @@ sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
             flags |= SY_MIX_YAW_SCALED;
         }
     }
-    for (i = 0; i < 4; i++) {
-        rp[i] = 0.25f * (sy_mix_sx[i] * tx + sy_mix_sy[i] * ty) * inv_a;
-        yw[i] = 0.25f * sy_mix_sz[i] * tz * inv_k;
-    }
     /* 3. collective against roll/pitch: lower it if the top motor saturates;
      * if the bottom one would go negative, scale roll/pitch instead of raising
      * the thrust (rp is symmetric: max = -min = span_rp / 2). */
     hi = 0.0f;
     for (i = 0; i < 4; i++) {
+        rp[i] = 0.25f * (sy_mix_sx[i] * tx + sy_mix_sy[i] * ty) * inv_a;
+        yw[i] = 0.25f * sy_mix_sz[i] * tz * inv_k;
         hi = sy_ctl_max(hi, rp[i]);
     }
     if (t + hi > fmax) {
@@ -585,12 +581,8 @@ sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
         flags |= SY_MIX_YAW_SCALED;
     }
     for (i = 0; i < 4; i++) {
-        d[i] = rp[i] + lam * yw[i];
-    }
-    for (i = 0; i < 4; i++) {
-        f[i] = sy_ctl_min(sy_ctl_max(t + d[i], 0.0f), fmax); /* rounding guard only */
-    }
-    for (i = 0; i < 4; i++) {
+        const float d = rp[i] + lam * yw[i];
+        f[i] = sy_ctl_min(sy_ctl_max(t + d, 0.0f), fmax); /* rounding guard only */
         out->force_n[i] = f[i];
     }
     out->thrust_n = f[0] + f[1] + f[2] + f[3];
