@@ -334,7 +334,7 @@ static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
     t->a3 = t->a1 * ck;
 }
 
-/* H_k and dH_k/dtheta added to *h and *dh. One VSQRT and one VDIV per term: the atan2
+/* H_k and dH_k/dtheta at one node, in *h and *dh. One VSQRT and one VDIV per term: the atan2
  * quotient, 1/Q, 1/u and the log's reduced argument share one reciprocal. Its factors
  * are bounded: Q >= 1, |x| > e Q where x is a factor, the log's den in [1.7, 2.42],
  * its mantissa in (0.7, 1.42]. */
@@ -359,8 +359,8 @@ SY_INLINE void h_term(const h_terms_t *t, float c, float s, float *h, float *dh)
     const float log_u = log.offset + sy_two_atanh_small(log.num * (log.mant * den_inv));
     const float inv_u = log.den * den_inv * log.inv_pow2;
     const float inv_q = d * inv_qd;
-    *h += t->a0 * log_u + t->a1 * c * angle_q;
-    *dh += s * (inv_q * inv_q) * (t->a2 * x * inv_u - t->a3 * angle_q);
+    *h = t->a0 * log_u + t->a1 * c * angle_q;
+    *dh = s * (inv_q * inv_q) * (t->a2 * x * inv_u - t->a3 * angle_q);
 }
 
 sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
@@ -388,9 +388,12 @@ sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
         sy_sincos(theta_rad[i], &c, &s);
         for (int k = 0; k < pois->count; k++) {
             h_terms_t t;
+            float value, dvalue;
             h_terms(pois, k, sensor->range_m, &t);
-            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta, &sum,
-                   &slope);
+            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta, &value,
+                   &dvalue);
+            sum += value;
+            slope += dvalue;
         }
         h[i] = sum;
         if (dh_dtheta) {
@@ -632,6 +635,56 @@ static float objective_slope(const sy_perception_work_t *work, float psi_rad)
                                                 edge_slope(work, w.lo, w.cos_psi, w.sin_psi)));
 }
 
+/* Nodes more than SY_FAR_NODES H steps from a point's bearing take its H from the
+ * Hermite cubic through the two nodes beside them (two steps apart). H_k is analytic
+ * with its complex singularities near the bearing only (where the radial quadratic's
+ * roots enter [0, rho]), so the cubic's error there is about (2 step / angle)^4 / 16 of
+ * the local H: below 0.4 % at 4 steps. This skips a quarter of the kernel calls; psi_d
+ * accuracy is unchanged at the 0.5 deg target (README, Accuracy). */
+#define SY_FAR_NODES 4
+
+SY_INLINE void h_node(const h_terms_t *t, const float *row, float *h, float *dh)
+{
+    const float c = row[1], s = row[2]; /* cos, sin of the node angle */
+    h_term(t, c * t->cos_theta + s * t->sin_theta, s * t->cos_theta - c * t->sin_theta, h, dh);
+}
+
+/* Add point t's H and dH/dtheta to the M node rows (columns 0 and 3), node pairs
+ * (j, j + 1) for odd j: node j + 1 exact, node j exact near the bearing and from the
+ * Hermite midpoint of nodes j - 1, j + 1 far from it. */
+static void sample_point(const h_terms_t *t, float (*f)[SY_NODE_COLUMNS], int m, int stride,
+                         float step)
+{
+    const int far_index = SY_FAR_NODES * stride; /* the table is at 0.5 deg from 0 */
+    const float far_cos = (far_index < SY_TRIG_TABLE_SIZE / 2) ? sy_cos_table[far_index] : -2.0f;
+    const float inv_step = 1.0f / step;
+    float first_h, first_dh;
+    h_node(t, f[0], &first_h, &first_dh);
+    f[0][0] += first_h;
+    f[0][3] += first_dh;
+    float prev_h = first_h, prev_dh = first_dh;
+    for (int j = 1; j < m; j += 2) {
+        float next_h = first_h, next_dh = first_dh; /* node M is node 0 */
+        if (j + 1 < m) {
+            h_node(t, f[j + 1], &next_h, &next_dh);
+            f[j + 1][0] += next_h;
+            f[j + 1][3] += next_dh;
+        }
+        const float *row = f[j];
+        float h, dh;
+        if (row[1] * t->cos_theta + row[2] * t->sin_theta < far_cos) {
+            h = 0.5f * (prev_h + next_h) + 0.25f * step * (prev_dh - next_dh);
+            dh = 0.75f * inv_step * (next_h - prev_h) - 0.25f * (prev_dh + next_dh);
+        } else {
+            h_node(t, row, &h, &dh);
+        }
+        f[j][0] += h;
+        f[j][3] += dh;
+        prev_h = next_h;
+        prev_dh = next_dh;
+    }
+}
+
 /* A node's row from (H, cos theta, sin theta, dH/dtheta) to the channels H, H cos,
  * H sin and their slopes times the step. */
 SY_INLINE void node_channels(float *row, float step)
@@ -691,13 +744,7 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
         }
         h_terms_t t;
         h_terms(pois, k, sensor->range_m, &t);
-        float (*node)[SY_NODE_COLUMNS] = f;
-        const float (*end)[SY_NODE_COLUMNS] = f + m;
-        do { /* m >= SY_MIN_GRID: one loop branch per node */
-            const float c = (*node)[1], s = (*node)[2]; /* cos, sin of the node angle */
-            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta,
-                   &(*node)[0], &(*node)[3]);
-        } while (++node < end);
+        sample_point(&t, f, m, stride, work->step_rad);
     }
     const float step = work->step_rad;
     for (int j = 0; j < m; j++) {
