@@ -635,53 +635,85 @@ static float objective_slope(const sy_perception_work_t *work, float psi_rad)
                                                 edge_slope(work, w.lo, w.cos_psi, w.sin_psi)));
 }
 
-/* Nodes more than SY_FAR_NODES H steps from a point's bearing take its H from the
- * Hermite cubic through the two nodes beside them (two steps apart). H_k is analytic
- * with its complex singularities near the bearing only (where the radial quadratic's
- * roots enter [0, rho]), so the cubic's error there is about (2 step / angle)^4 / 16 of
- * the local H: below 0.4 % at 4 steps. This skips a quarter of the kernel calls; psi_d
- * accuracy is unchanged at the 0.5 deg target (README, Accuracy). */
-#define SY_FAR_NODES 4
+/* Far from a point's bearing, a node takes H_k and its slope from the Hermite cubic
+ * through two nodes L steps apart (its midpoint), in blocks of 4 nodes: exact at the
+ * block ends, then the middle node (L = 4) and the quarter nodes (L = 2), each exact
+ * where it is near the bearing. H_k is analytic with its complex singularities near the
+ * bearing only (where the radial quadratic's roots enter [0, rho]), so the cubic's error
+ * is about (L / angle)^4 / 16 of the local H: 0.4 % for L = 2 beyond 4 steps and 0.08 %
+ * for L = 4 beyond 12 steps, the thresholds used. psi_d accuracy is unchanged at the
+ * 0.5 deg target, Gamma stays within 3e-5 on the 1 deg test grid (README, Accuracy). */
+#define SY_FAR_STEPS_2 4  /* steps from the bearing beyond which L = 2 midpoints are used */
+#define SY_FAR_STEPS_4 12 /* the same for L = 4 */
 
-SY_INLINE void h_node(const h_terms_t *t, const float *row, float *h, float *dh)
+typedef struct {
+    float h, dh; /* H_k and dH_k/dtheta at a node */
+} h_sample_t;
+
+SY_INLINE h_sample_t h_node(const h_terms_t *t, const float *row)
 {
     const float c = row[1], s = row[2]; /* cos, sin of the node angle */
-    h_term(t, c * t->cos_theta + s * t->sin_theta, s * t->cos_theta - c * t->sin_theta, h, dh);
+    h_sample_t v;
+    h_term(t, c * t->cos_theta + s * t->sin_theta, s * t->cos_theta - c * t->sin_theta, &v.h,
+           &v.dh);
+    return v;
 }
 
-/* Add point t's H and dH/dtheta to the M node rows (columns 0 and 3), node pairs
- * (j, j + 1) for odd j: node j + 1 exact, node j exact near the bearing and from the
- * Hermite midpoint of nodes j - 1, j + 1 far from it. */
+/* The node in row `row`, midway between samples a and b `span` rad apart: their Hermite
+ * cubic's midpoint where the node is farther than far_cos from the bearing, else exact.
+ * slope_scale is 1.5 / span. */
+SY_INLINE h_sample_t h_mid(const h_terms_t *t, const float *row, h_sample_t a, h_sample_t b,
+                           float span, float slope_scale, float far_cos)
+{
+    if (row[1] * t->cos_theta + row[2] * t->sin_theta >= far_cos) {
+        return h_node(t, row);
+    }
+    h_sample_t v;
+    v.h = 0.5f * (a.h + b.h) + 0.125f * span * (a.dh - b.dh);
+    v.dh = slope_scale * (b.h - a.h) - 0.25f * (a.dh + b.dh);
+    return v;
+}
+
+SY_INLINE void h_add(float *row, h_sample_t v)
+{
+    row[0] += v.h;
+    row[3] += v.dh;
+}
+
+/* cos of the angle `steps` H steps from the bearing (-2: no node is that far). */
+SY_INLINE float far_cos_of(int steps, int stride)
+{
+    const int index = steps * stride; /* the table is at 0.5 deg from 0 */
+    return (index < SY_TRIG_TABLE_SIZE / 2) ? sy_cos_table[index] : -2.0f;
+}
+
+/* Add point t's H and dH/dtheta to the M node rows (columns 0 and 3): blocks of 4 nodes
+ * (2 if M is not a multiple of 4, 1 if M is odd) with exact ends. */
 static void sample_point(const h_terms_t *t, float (*f)[SY_NODE_COLUMNS], int m, int stride,
                          float step)
 {
-    const int far_index = SY_FAR_NODES * stride; /* the table is at 0.5 deg from 0 */
-    const float far_cos = (far_index < SY_TRIG_TABLE_SIZE / 2) ? sy_cos_table[far_index] : -2.0f;
-    const float inv_step = 1.0f / step;
-    float first_h, first_dh;
-    h_node(t, f[0], &first_h, &first_dh);
-    f[0][0] += first_h;
-    f[0][3] += first_dh;
-    float prev_h = first_h, prev_dh = first_dh;
-    for (int j = 1; j < m; j += 2) {
-        float next_h = first_h, next_dh = first_dh; /* node M is node 0 */
-        if (j + 1 < m) {
-            h_node(t, f[j + 1], &next_h, &next_dh);
-            f[j + 1][0] += next_h;
-            f[j + 1][3] += next_dh;
+    const int block = (m % 4 == 0) ? 4 : (m % 2 == 0) ? 2 : 1;
+    const float far2 = far_cos_of(SY_FAR_STEPS_2, stride);
+    const float far4 = far_cos_of(SY_FAR_STEPS_4, stride);
+    const float scale2 = 1.5f / (2.0f * step), scale4 = 1.5f / (4.0f * step);
+    const h_sample_t first = h_node(t, f[0]);
+    h_add(f[0], first);
+    h_sample_t start = first;
+    for (int b = 0; b < m; b += block) {
+        const int wraps = b + block == m; /* the block ends on node 0 again */
+        const h_sample_t end = wraps ? first : h_node(t, f[b + block]);
+        if (!wraps) {
+            h_add(f[b + block], end);
         }
-        const float *row = f[j];
-        float h, dh;
-        if (row[1] * t->cos_theta + row[2] * t->sin_theta < far_cos) {
-            h = 0.5f * (prev_h + next_h) + 0.25f * step * (prev_dh - next_dh);
-            dh = 0.75f * inv_step * (next_h - prev_h) - 0.25f * (prev_dh + next_dh);
-        } else {
-            h_node(t, row, &h, &dh);
+        if (block == 4) {
+            const h_sample_t centre = h_mid(t, f[b + 2], start, end, 4.0f * step, scale4, far4);
+            h_add(f[b + 2], centre);
+            h_add(f[b + 1], h_mid(t, f[b + 1], start, centre, 2.0f * step, scale2, far2));
+            h_add(f[b + 3], h_mid(t, f[b + 3], centre, end, 2.0f * step, scale2, far2));
+        } else if (block == 2) {
+            h_add(f[b + 1], h_mid(t, f[b + 1], start, end, 2.0f * step, scale2, far2));
         }
-        f[j][0] += h;
-        f[j][3] += dh;
-        prev_h = next_h;
-        prev_dh = next_dh;
+        start = end;
     }
 }
 
