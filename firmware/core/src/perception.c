@@ -650,7 +650,9 @@ typedef struct {
     float h, dh; /* H_k and dH_k/dtheta at a node */
 } h_sample_t;
 
-SY_INLINE h_sample_t h_node(const h_terms_t *t, const float *row)
+/* Out of line: one copy of the kernel (528 B on the M4) keeps the sampling loop inside
+ * the flash accelerator's 1 KB cache, at about 15 cycles per call. */
+static SY_NOINLINE h_sample_t h_node(const h_terms_t *t, const float *row)
 {
     const float c = row[1], s = row[2]; /* cos, sin of the node angle */
     h_sample_t v;
