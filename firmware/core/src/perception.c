@@ -384,20 +384,23 @@ sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
         return status;
     }
     for (int i = 0; i < n; i++) {
-        float c, s, sum = 0.0f, slope = 0.0f;
-        sy_sincos(theta_rad[i], &c, &s);
-        for (int k = 0; k < pois->count; k++) {
-            h_terms_t t;
-            float value, dvalue;
-            h_terms(pois, k, sensor->range_m, &t);
-            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta, &value,
-                   &dvalue);
-            sum += value;
-            slope += dvalue;
-        }
-        h[i] = sum;
+        h[i] = 0.0f;
         if (dh_dtheta) {
-            dh_dtheta[i] = slope;
+            dh_dtheta[i] = 0.0f;
+        }
+    }
+    for (int k = 0; k < pois->count; k++) { /* each point's constants once */
+        h_terms_t t;
+        h_terms(pois, k, sensor->range_m, &t);
+        for (int i = 0; i < n; i++) {
+            float c, s, value, slope;
+            sy_sincos(theta_rad[i], &c, &s);
+            h_term(&t, c * t.cos_theta + s * t.sin_theta, s * t.cos_theta - c * t.sin_theta, &value,
+                   &slope);
+            h[i] += value;
+            if (dh_dtheta) {
+                dh_dtheta[i] += slope;
+            }
         }
     }
     return SY_OK;
@@ -526,12 +529,10 @@ SY_INLINE float rows_part(const float *row, const float k[4])
            k[3] * row[SY_NODE_COLUMNS + 3];
 }
 
-/* Gamma before the quality scale between edge rows a and b; *turning (if not NULL) gets
- * -sin psi Wc + cos psi Ws between the edge nodes, the integrated d/dpsi of the
- * combination. */
+/* Gamma before the quality scale between edge rows a and b. */
 SY_INLINE float rows_gamma(const sy_perception_work_t *work, const float *a, const float *b,
                            const float offset[6], const float k_lo[4], const float k_hi[4],
-                           float cos_psi, float sin_psi, float *turning, int binary)
+                           float cos_psi, float sin_psi, int binary)
 {
     const float w0 = rows_integral(a, b, offset, 0);
     const float partial = rows_part(b, k_hi) - rows_part(a, k_lo);
@@ -540,9 +541,6 @@ SY_INLINE float rows_gamma(const sy_perception_work_t *work, const float *a, con
     }
     const float wc = rows_integral(a, b, offset, 1);
     const float ws = rows_integral(a, b, offset, 2);
-    if (turning) {
-        *turning = cos_psi * ws - sin_psi * wc;
-    }
     return ((cos_psi * wc + sin_psi * ws) - work->cos_kappa * w0) + partial;
 }
 
@@ -553,15 +551,6 @@ SY_INLINE void turn_offsets(const sy_perception_work_t *work, int turns, float o
     for (int i = 0; i < 6; i++) {
         offset[i] = (float)turns * total[6 + i];
     }
-}
-
-SY_INLINE float window_gamma(const sy_perception_work_t *work, const edge_t *lo, const edge_t *hi,
-                             float cos_psi, float sin_psi, float *turning, int binary)
-{
-    float offset[6];
-    turn_offsets(work, hi->turns - lo->turns, offset);
-    return rows_gamma(work, work->node[lo->cell], work->node[hi->cell], offset, lo->k, hi->k,
-                      cos_psi, sin_psi, turning, binary);
 }
 
 /* d/dpsi of the partial-cell terms at the edge at p: the combination's value there
@@ -615,8 +604,11 @@ static float objective_at(const sy_perception_work_t *work, float psi_rad)
     const window_t w = window_around(work, psi_rad);
     const edge_t lo = edge_at(work, w.lo, w.cos_psi, w.sin_psi);
     const edge_t hi = edge_at(work, w.hi, w.cos_psi, w.sin_psi);
-    return quality_scale_of(work) * window_gamma(work, &lo, &hi, w.cos_psi, w.sin_psi, 0,
-                                                 work->quality == SY_QUALITY_BINARY);
+    float offset[6];
+    turn_offsets(work, hi.turns - lo.turns, offset);
+    return quality_scale_of(work) * rows_gamma(work, work->node[lo.cell], work->node[hi.cell],
+                                               offset, lo.k, hi.k, w.cos_psi, w.sin_psi,
+                                               work->quality == SY_QUALITY_BINARY);
 }
 
 /* dGamma/dpsi at any psi: -sin psi Wc + cos psi Ws (binary: 0) plus the edge terms. */
@@ -951,7 +943,7 @@ SY_INLINE float search_residue(const sy_perception_work_t *work, edge_t lo, edge
                                int period, int steps, int index, int index_step, int cells,
                                float *grid, int binary)
 {
-    const float scale = binary ? 1.0f : work->quality_scale;
+    const float scale = quality_scale_of(work);
     const float *begin = work->node[0], *end = work->node[work->grid_nodes];
     const int row_step = cells * SY_NODE_COLUMNS;
     const float *a = work->node[lo.cell], *b = work->node[hi.cell];
@@ -961,7 +953,7 @@ SY_INLINE float search_residue(const sy_perception_work_t *work, edge_t lo, edge
     float gamma_max = -INFINITY;
     for (int i = first; i < steps; i += period) {
         const float gamma = scale * rows_gamma(work, a, b, offset, lo.k, hi.k, sy_cos_table[index],
-                                               sy_sin_table[index], 0, binary);
+                                               sy_sin_table[index], binary);
         grid[i] = gamma;
         gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
         a += row_step;
