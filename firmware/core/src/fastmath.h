@@ -175,8 +175,8 @@ static inline void sy_sincos(float angle, float *c, float *s)
     }
     const float cd = 1.0f - 0.5f * d * d;
     const float sd = d - d * d * d * (1.0f / 6.0f);
-    *c = sy_cos_table[index] * cd - sy_sin_table[index] * sd;
-    *s = sy_sin_table[index] * cd + sy_cos_table[index] * sd;
+    *c = sy_trig_table[index][0] * cd - sy_trig_table[index][1] * sd;
+    *s = sy_trig_table[index][1] * cd + sy_trig_table[index][0] * sd;
 }
 
 #endif /* SAFEYAW_FASTMATH_H */

@@ -2,6 +2,7 @@
 #include "safeyaw/perception.h"
 
 #include <math.h>
+#include <string.h>
 
 #include "fastmath.h"
 #include "trig_table.h"
@@ -436,153 +437,159 @@ SY_INLINE grid_point_t locate_angle(const sy_perception_work_t *work, float thet
     return locate(work, (int)whole, x - whole);
 }
 
-/* Cubic Hermite interpolation of a channel on cell [j, j + 1] from (f_j, d_j, f_j+1,
- * d_j+1), where d is the derivative times the H step. w[0..3](u) integrate the cubic
- * over [j, j + u] (in steps); at u = 1 they are (1/2, 1/12, 1/2, -1/12). l[0..3](u)
- * interpolate it at j + u (the slope of the integral). Hermite, unlike a cubic
- * through four values, matches H's analytic slope: about 10x smaller error at the same
- * step, so H needs half the samples. */
-SY_INLINE void hermite_weights(float u, float w[4], float *l)
-{
-    const float u2 = u * u, u3 = u2 * u;
-    w[0] = u - u3 + 0.5f * u3 * u;
-    w[1] = u2 * (0.5f - (2.0f / 3.0f) * u + 0.25f * u2);
-    w[2] = u3 * (1.0f - 0.5f * u);
-    w[3] = u3 * (0.25f * u - (1.0f / 3.0f));
-    if (l) {
-        l[0] = 1.0f + u2 * (2.0f * u - 3.0f);
-        l[1] = u * (1.0f - u) * (1.0f - u);
-        l[2] = u2 * (3.0f - 2.0f * u);
-        l[3] = u2 * (u - 1.0f);
-    }
-}
-
-/* Gamma combines the channel integrals as scale (cos psi Wc + sin psi Ws - cos kappa W0)
- * (binary: W0), from Q(psi - theta) = scale (cos(psi - theta) - cos kappa). On a partial
- * cell, that combination of the channel interpolants depends on H and d alone: at node
- * n it has value a_n H_n and scaled slope b_n H_n + a_n d_n, with
- * a_n = cos(theta_n - psi) - cos kappa and b_n = -sin(theta_n - psi) times the step
- * (binary: 1 and 0). An edge so needs 4 weights k on (H_j, d_j, H_j+1, d_j+1), not 4 per
- * channel, and they depend on theta_j - psi only: the grid search computes them once
- * per repeat. */
+/* Gamma is the integral over the window of the Hermite interpolant of
+ * g(theta) = Q(theta - psi) H(theta), whose node data are g_n = a_n H_n and
+ * G_n = b_n H_n + a_n D_n (slope times the step h, D_n = h dH/dtheta), with
+ * a_n = cos(theta_n - psi) - cos kappa and b_n = h sin(psi - theta_n) (binary: 1 and
+ * 0), times the quality scale. With the low edge in cell A at fraction u and the high
+ * edge in cell B at v, in steps,
+ *   Gamma / (scale h) = sum_{n=A..B} g_n - (g_A + g_B) / 2 + (G_A - G_B) / 12
+ *                       + w(v) . (g_B, G_B, g_B+1, G_B+1) - w(u) . (g_A, G_A, g_A+1, G_A+1):
+ * the trapezoid sum of the whole cells (their slope terms cancel inside) and the two
+ * partial cells. That is linear in the node data, so Gamma is a dot product of fixed
+ * weights with H on nodes A .. B+1 and with D on A, A+1, B, B+1. The weights depend on
+ * theta_n - psi only: the grid search builds them once per repeat of the edge
+ * fractions. The sums run over the window alone, so the rounding scales with the
+ * window, not with the whole turn (a narrow camera needs that).
+ *
+ * dGamma/dpsi is the same form with (a_n, b_n) -> (da_n/dpsi, db_n/dpsi) =
+ * (-b_n / h, h (a_n + cos kappa)) (binary: 0, 0) plus the edges' motion,
+ * (l(v) . (g_B ..) - l(u) . (g_A ..)) / h. */
 typedef struct {
-    int cell;   /* [0, M) */
-    int turns;  /* whole turns below -pi */
-    float k[4]; /* weights of the partial-cell integral on (H_j, d_j, H_j+1, d_j+1) */
-} edge_t;
-
-/* a_n and b_n / step (= sin(psi - theta_n); binary: 1 and 0) at nodes cell, cell + 1. */
-SY_INLINE void node_coefficients(const sy_perception_work_t *work, int cell, float cos_psi,
-                                 float sin_psi, float a[2], float b[2])
-{
-    int index = SY_TRIG_TABLE_SIZE / 2 + cell * work->table_stride; /* node angle */
-    for (int n = 0; n < 2; n++) {
-        if (index >= SY_TRIG_TABLE_SIZE) {
-            index -= SY_TRIG_TABLE_SIZE;
-        }
-        a[n] = 1.0f;
-        b[n] = 0.0f;
-        if (work->quality != SY_QUALITY_BINARY) {
-            const float c = sy_cos_table[index], s = sy_sin_table[index];
-            a[n] = (cos_psi * c + sin_psi * s) - work->cos_kappa;
-            b[n] = sin_psi * c - cos_psi * s;
-        }
-        index += work->table_stride;
-    }
-}
-
-/* The edge at grid point p of the window around psi (cos_psi, sin_psi). */
-SY_INLINE edge_t edge_at(const sy_perception_work_t *work, grid_point_t p, float cos_psi,
-                         float sin_psi)
-{
-    const float step = work->step_rad;
-    float w[4], a[2], b[2];
-    hermite_weights(p.u, w, 0);
-    node_coefficients(work, p.cell, cos_psi, sin_psi, a, b);
-    edge_t e;
-    e.cell = p.cell;
-    e.turns = p.turns;
-    for (int n = 0; n < 2; n++) {
-        e.k[2 * n] = (w[2 * n] * a[n] + w[2 * n + 1] * (b[n] * step)) * step;
-        e.k[2 * n + 1] = w[2 * n + 1] * a[n] * step;
-    }
-    return e;
-}
-
-/* The window integral of channel i (H, H cos, H sin) between the edge rows a and b.
- * Row j holds the integral from -pi to node j (columns 6-8, compensation in 9-11) and
- * row M the integral over a turn; offset[i], offset[3 + i] are the whole turns between
- * the edges times row M's. The large terms are combined first and the compensations
- * after, so the rounding error scales with the window, not with the whole turn: a
- * narrow camera needs that. */
-SY_INLINE float rows_integral(const float *a, const float *b, const float offset[6], int i)
-{
-    const float big = (offset[i] - a[6 + i]) + b[6 + i];
-    const float small = (offset[3 + i] - a[9 + i]) + b[9 + i];
-    return big + small;
-}
-
-/* Partial-cell integral of Gamma's combination at an edge in row `row` (weights k). */
-SY_INLINE float rows_part(const float *row, const float k[4])
-{
-    return k[0] * row[0] + k[1] * row[3] + k[2] * row[SY_NODE_COLUMNS] +
-           k[3] * row[SY_NODE_COLUMNS + 3];
-}
-
-/* Gamma before the quality scale between edge rows a and b. */
-SY_INLINE float rows_gamma(const sy_perception_work_t *work, const float *a, const float *b,
-                           const float offset[6], const float k_lo[4], const float k_hi[4],
-                           float cos_psi, float sin_psi, int binary)
-{
-    const float w0 = rows_integral(a, b, offset, 0);
-    const float partial = rows_part(b, k_hi) - rows_part(a, k_lo);
-    if (binary) {
-        return w0 + partial;
-    }
-    const float wc = rows_integral(a, b, offset, 1);
-    const float ws = rows_integral(a, b, offset, 2);
-    return ((cos_psi * wc + sin_psi * ws) - work->cos_kappa * w0) + partial;
-}
-
-/* offset[6] for `turns` whole turns between the edges. */
-SY_INLINE void turn_offsets(const sy_perception_work_t *work, int turns, float offset[6])
-{
-    const float *total = work->node[work->grid_nodes];
-    for (int i = 0; i < 6; i++) {
-        offset[i] = (float)turns * total[6 + i];
-    }
-}
-
-/* d/dpsi of the partial-cell terms at the edge at p: the combination's value there
- * (interpolation weights l) plus the integral (weights w) of its d/dpsi, whose a_n, b_n
- * are -b_n / step and (a_n + cos kappa) step. */
-static float edge_slope(const sy_perception_work_t *work, grid_point_t p, float cos_psi,
-                        float sin_psi)
-{
-    const float (*f)[SY_NODE_COLUMNS] = work->node + p.cell;
-    const float step = work->step_rad;
-    const int binary = work->quality == SY_QUALITY_BINARY;
-    float w[4], l[4], a[2], b[2];
-    hermite_weights(p.u, w, l);
-    node_coefficients(work, p.cell, cos_psi, sin_psi, a, b);
-    float value = 0.0f, turning = 0.0f;
-    for (int n = 0; n < 2; n++) {
-        const float h = f[n][0], d = f[n][3];
-        value += l[2 * n] * (a[n] * h) + l[2 * n + 1] * (b[n] * step * h + a[n] * d);
-        if (!binary) { /* d/dpsi: a_n -> -b_n / step, b_n -> (a_n + cos kappa) step */
-            turning += w[2 * n] * (-b[n] * h) +
-                       w[2 * n + 1] * ((a[n] + work->cos_kappa) * step * h - b[n] * d);
-        }
-    }
-    return value + turning * step;
-}
-
-/* The window edges around psi as grid points, with cos and sin of psi. */
-typedef struct {
-    grid_point_t lo, hi;
     float cos_psi, sin_psi;
+    grid_point_t lo, hi; /* the window edges */
 } window_t;
 
+/* Nodes between the window's edge cells: B - A. */
+SY_INLINE int window_span(const sy_perception_work_t *work, const window_t *win)
+{
+    return win->hi.cell - win->lo.cell + work->grid_nodes * (win->hi.turns - win->lo.turns);
+}
+
+/* The trapezoid's weight on nodes A .. B, a_n or da_n/dpsi = sin(theta_n - psi), is
+ * linear in the node's cos and sin: k[0] cos theta_n + k[1] sin theta_n + k[2]. */
+SY_INLINE void interior_coefficients(const sy_perception_work_t *work, const window_t *win,
+                                     int slope, float k[3])
+{
+    const int binary = work->quality == SY_QUALITY_BINARY;
+    k[0] = binary ? 0.0f : slope ? -win->sin_psi : win->cos_psi;
+    k[1] = binary ? 0.0f : slope ? win->cos_psi : win->sin_psi;
+    k[2] = binary ? (slope ? 0.0f : 1.0f) : slope ? 0.0f : -work->cos_kappa;
+}
+
+/* The weights of one window edge on H (eh) and D (ed) at the nodes C, C + 1 of its
+ * cell: the trapezoid's end correction at C and the partial cell, with sign -1 at the
+ * low edge and +1 at the high one (slope = 1: their d/dpsi, with the edge's motion).
+ * The cubic Hermite interpolant on a cell from (f_C, d_C, f_C+1, d_C+1), d the slope
+ * times the step, integrates over [C, C + u] (in steps) with weights
+ *   w(u) = (u - u^3 + u^4/2, u^2 (1/2 - 2u/3 + u^2/4), u^3 (1 - u/2), u^3 (u/4 - 1/3)),
+ * which are (1/2, 1/12, 1/2, -1/12) at u = 1, and interpolates at C + u with
+ * w'(u) = (1 + u^2 (2u - 3), u (1 - u)^2, u^2 (3 - 2u), u^2 (u - 1)). Hermite, unlike a
+ * cubic through four values, matches H's analytic slope: about 10x smaller error at the
+ * same step, so H needs half the samples. */
+static void edge_weights(const sy_perception_work_t *work, const window_t *win, grid_point_t p,
+                         float sign, int slope, float eh[2], float ed[2])
+{
+    const float step = work->step_rad;
+    const float u = p.u, u2 = u * u, u3 = u2 * u;
+    /* weights on (g_C, G_C, g_C+1, G_C+1) */
+    const float c0 = sign * (u - u3 + 0.5f * u3 * u) - 0.5f;
+    const float c1 = sign * (u2 * (0.5f - (2.0f / 3.0f) * u + 0.25f * u2) - (1.0f / 12.0f));
+    const float c2 = sign * (u3 * (1.0f - 0.5f * u));
+    const float c3 = sign * (u3 * (0.25f * u - (1.0f / 3.0f)));
+    float a0 = 1.0f, b0 = 0.0f, a1 = 1.0f, b1 = 0.0f; /* binary */
+    const int binary = work->quality == SY_QUALITY_BINARY;
+    if (!binary) {
+        int index = SY_TRIG_TABLE_SIZE / 2 + p.cell * work->table_stride; /* node C */
+        index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
+        int next = index + work->table_stride;
+        next -= (next >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
+        const float cc = win->cos_psi, sc = win->sin_psi;
+        a0 = (cc * sy_trig_table[index][0] + sc * sy_trig_table[index][1]) - work->cos_kappa;
+        b0 = (sc * sy_trig_table[index][0] - cc * sy_trig_table[index][1]) * step;
+        a1 = (cc * sy_trig_table[next][0] + sc * sy_trig_table[next][1]) - work->cos_kappa;
+        b1 = (sc * sy_trig_table[next][0] - cc * sy_trig_table[next][1]) * step;
+    }
+    if (!slope) {
+        eh[0] = c0 * a0 + c1 * b0;
+        eh[1] = c2 * a1 + c3 * b1;
+        ed[0] = c1 * a0 * step;
+        ed[1] = c3 * a1 * step;
+        return;
+    }
+    const float inv_step = (float)work->grid_nodes * (1.0f / SY_TWO_PI);
+    const float motion = sign * inv_step; /* du/dpsi = 1 / step */
+    const float l0 = motion * (1.0f + u2 * (2.0f * u - 3.0f));
+    const float l1 = motion * (u * (1.0f - u) * (1.0f - u));
+    const float l2 = motion * (u2 * (3.0f - 2.0f * u));
+    const float l3 = motion * (u2 * (u - 1.0f));
+    /* d/dpsi of the node coefficients (binary: 0) */
+    const float da0 = binary ? 0.0f : -b0 * inv_step, da1 = binary ? 0.0f : -b1 * inv_step;
+    const float db0 = binary ? 0.0f : (a0 + work->cos_kappa) * step;
+    const float db1 = binary ? 0.0f : (a1 + work->cos_kappa) * step;
+    eh[0] = (l0 * a0 + l1 * b0) + (c0 * da0 + c1 * db0);
+    eh[1] = (l2 * a1 + l3 * b1) + (c2 * da1 + c3 * db1);
+    ed[0] = (l1 * a0 + c1 * da0) * step;
+    ed[1] = (l3 * a1 + c3 * da1) * step;
+}
+
+/* The weights of Gamma (slope = 0) or of dGamma/dpsi (slope = 1) for window `win`,
+ * into work->weight (nodes first .. first + count - 1) and work->weight_d (D at the
+ * first two and the last two of them). */
+static void window_weights(sy_perception_work_t *work, const window_t *win, int slope)
+{
+    const int span = window_span(work, win);
+    float k[3], eh_lo[2], eh_hi[2];
+    interior_coefficients(work, win, slope, k);
+    edge_weights(work, win, win->lo, -1.0f, slope, eh_lo, work->weight_d);
+    edge_weights(work, win, win->hi, 1.0f, slope, eh_hi, work->weight_d + 2);
+    float *wh = work->weight;
+    work->weight_first = win->lo.cell;
+    work->weight_count = span + 2;
+    const int stride = work->table_stride;
+    int index = SY_TRIG_TABLE_SIZE / 2 + win->lo.cell * stride; /* node A */
+    index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
+    const float kc = k[0], ks = k[1], k1 = k[2];
+    for (int n = 0; n <= span; n++) {
+        wh[n] = (kc * sy_trig_table[index][0] + ks * sy_trig_table[index][1]) + k1;
+        index += stride;
+        index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
+    }
+    wh[span + 1] = 0.0f;
+    wh[0] += eh_lo[0];
+    wh[1] += eh_lo[1];
+    wh[span] += eh_hi[0];
+    wh[span + 1] += eh_hi[1];
+}
+
+SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
+{
+    return (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
+}
+
+/* The weighted sums at the windows starting at nodes first0 and first1 (the same
+ * weights), before the factor scale h; two at once share the weight loads. Out of line,
+ * so the loop keeps its pointers in registers. */
+static SY_NOINLINE void window_dot2(const sy_perception_work_t *work, int first0, int first1,
+                                    float out[2])
+{
+    const float *wd = work->weight_d;
+    const float *h0 = work->h + first0, *h1 = work->h + first1;
+    const float *d0 = work->dh + first0, *d1 = work->dh + first1;
+    const int last = work->weight_count - 2;
+    float s0 = wd[0] * d0[0] + wd[1] * d0[1] + wd[2] * d0[last] + wd[3] * d0[last + 1];
+    float s1 = wd[0] * d1[0] + wd[1] * d1[1] + wd[2] * d1[last] + wd[3] * d1[last + 1];
+    const float *w = work->weight, *end = w + last + 2;
+    do {
+        const float weight = *w++;
+        s0 += weight * *h0++;
+        s1 += weight * *h1++;
+    } while (w < end);
+    out[0] = s0;
+    out[1] = s1;
+}
+
+/* The window around psi. */
 SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad)
 {
     const float psi = sy_wrap_pi(psi_rad); /* Gamma is 2 pi periodic; keeps locate() in range */
@@ -593,38 +600,14 @@ SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad
     return w;
 }
 
-SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
-{
-    return (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
-}
-
-/* Gamma (eq. ObjectiveFunction4) at any psi. */
-static float objective_at(const sy_perception_work_t *work, float psi_rad)
+/* Gamma (eq. ObjectiveFunction4, slope = 0) or dGamma/dpsi (slope = 1) at any psi. */
+static float objective_at(sy_perception_work_t *work, float psi_rad, int slope)
 {
     const window_t w = window_around(work, psi_rad);
-    const edge_t lo = edge_at(work, w.lo, w.cos_psi, w.sin_psi);
-    const edge_t hi = edge_at(work, w.hi, w.cos_psi, w.sin_psi);
-    float offset[6];
-    turn_offsets(work, hi.turns - lo.turns, offset);
-    return quality_scale_of(work) * rows_gamma(work, work->node[lo.cell], work->node[hi.cell],
-                                               offset, lo.k, hi.k, w.cos_psi, w.sin_psi,
-                                               work->quality == SY_QUALITY_BINARY);
-}
-
-/* dGamma/dpsi at any psi: -sin psi Wc + cos psi Ws (binary: 0) plus the edge terms. */
-static float objective_slope(const sy_perception_work_t *work, float psi_rad)
-{
-    const window_t w = window_around(work, psi_rad);
-    float turning = 0.0f;
-    if (work->quality != SY_QUALITY_BINARY) {
-        float offset[6];
-        turn_offsets(work, w.hi.turns - w.lo.turns, offset);
-        const float *a = work->node[w.lo.cell], *b = work->node[w.hi.cell];
-        turning =
-            w.cos_psi * rows_integral(a, b, offset, 2) - w.sin_psi * rows_integral(a, b, offset, 1);
-    }
-    return quality_scale_of(work) * (turning + (edge_slope(work, w.hi, w.cos_psi, w.sin_psi) -
-                                                edge_slope(work, w.lo, w.cos_psi, w.sin_psi)));
+    window_weights(work, &w, slope);
+    float sums[2];
+    window_dot2(work, work->weight_first, work->weight_first, sums);
+    return quality_scale_of(work) * work->step_rad * sums[0];
 }
 
 /* Far from a point's bearing, a node takes H_k and its slope from the Hermite cubic
@@ -643,24 +626,29 @@ typedef struct {
 } h_sample_t;
 
 /* Out of line: one copy of the kernel (528 B on the M4) keeps the sampling loop inside
- * the flash accelerator's 1 KB cache, at about 15 cycles per call. */
-static SY_NOINLINE h_sample_t h_node(const h_terms_t *t, const float *row)
+ * the flash accelerator's 1 KB cache, at about 15 cycles per call. entry is the table
+ * entry j * stride of node j: theta_j = -pi + j step, so its cos and sin are minus the
+ * entry's. */
+static SY_NOINLINE h_sample_t h_node(const h_terms_t *t, const float entry[2])
 {
-    const float c = row[1], s = row[2]; /* cos, sin of the node angle */
+    const float c = -entry[0], s = -entry[1];
     h_sample_t v;
     h_term(t, c * t->cos_theta + s * t->sin_theta, s * t->cos_theta - c * t->sin_theta, &v.h,
            &v.dh);
     return v;
 }
 
-/* The node in row `row`, midway between samples a and b `span` rad apart: their Hermite
- * cubic's midpoint where the node is farther than far_cos from the bearing, else exact.
- * slope_scale is 1.5 / span. */
-SY_INLINE h_sample_t h_mid(const h_terms_t *t, const float *row, h_sample_t a, h_sample_t b,
-                           float span, float slope_scale, float far_cos)
+/* Node j midway between samples a and b `span` rad apart: their Hermite cubic's
+ * midpoint where the node is more than far_steps H steps from the bearing (at
+ * `bearing` steps from node 0), else exact. slope_scale is 1.5 / span. */
+SY_INLINE h_sample_t h_mid(const h_terms_t *t, int j, int stride, float bearing, float turn,
+                           h_sample_t a, h_sample_t b, float span, float slope_scale,
+                           float far_steps)
 {
-    if (row[1] * t->cos_theta + row[2] * t->sin_theta >= far_cos) {
-        return h_node(t, row);
+    float distance = fabsf((float)j - bearing);
+    distance = (distance > 0.5f * turn) ? turn - distance : distance;
+    if (distance <= far_steps) {
+        return h_node(t, sy_trig_table[j * stride]);
     }
     h_sample_t v;
     v.h = 0.5f * (a.h + b.h) + 0.125f * span * (a.dh - b.dh);
@@ -668,60 +656,45 @@ SY_INLINE h_sample_t h_mid(const h_terms_t *t, const float *row, h_sample_t a, h
     return v;
 }
 
-SY_INLINE void h_add(float *row, h_sample_t v)
+SY_INLINE void h_add(float *h, float *dh, int j, h_sample_t v)
 {
-    row[0] += v.h;
-    row[3] += v.dh;
+    h[j] += v.h;
+    dh[j] += v.dh;
 }
 
-/* cos of the angle `steps` H steps from the bearing (-2: no node is that far). */
-SY_INLINE float far_cos_of(int steps, int stride)
-{
-    const int index = steps * stride; /* the table is at 0.5 deg from 0 */
-    return (index < SY_TRIG_TABLE_SIZE / 2) ? sy_cos_table[index] : -2.0f;
-}
-
-/* Add point t's H and dH/dtheta to the M node rows (columns 0 and 3): blocks of 4 nodes
- * (2 if M is not a multiple of 4, 1 if M is odd) with exact ends. */
-static void sample_point(const h_terms_t *t, float (*f)[SY_NODE_COLUMNS], int m, int stride,
-                         float step)
+/* Add point t's H and dH/dtheta to the M nodes: blocks of 4 nodes (2 if M is not a
+ * multiple of 4, 1 if M is odd) with exact ends. The point's bearing is `bearing` H
+ * steps from node 0, in [0, M]. */
+static void sample_point(const h_terms_t *t, float *h, float *dh, int m, int stride, float step,
+                         float bearing)
 {
     const int block = (m % 4 == 0) ? 4 : (m % 2 == 0) ? 2 : 1;
-    const float far2 = far_cos_of(SY_FAR_STEPS_2, stride);
-    const float far4 = far_cos_of(SY_FAR_STEPS_4, stride);
+    const float turn = (float)m;
+    const float far2 = (float)SY_FAR_STEPS_2, far4 = (float)SY_FAR_STEPS_4;
     const float scale2 = 1.5f / (2.0f * step), scale4 = 1.5f / (4.0f * step);
-    const h_sample_t first = h_node(t, f[0]);
-    h_add(f[0], first);
+    const h_sample_t first = h_node(t, sy_trig_table[0]);
+    h_add(h, dh, 0, first);
     h_sample_t start = first;
     for (int b = 0; b < m; b += block) {
         const int wraps = b + block == m; /* the block ends on node 0 again */
-        const h_sample_t end = wraps ? first : h_node(t, f[b + block]);
+        const h_sample_t end = wraps ? first : h_node(t, sy_trig_table[(b + block) * stride]);
         if (!wraps) {
-            h_add(f[b + block], end);
+            h_add(h, dh, b + block, end);
         }
         if (block == 4) {
-            const h_sample_t centre = h_mid(t, f[b + 2], start, end, 4.0f * step, scale4, far4);
-            h_add(f[b + 2], centre);
-            h_add(f[b + 1], h_mid(t, f[b + 1], start, centre, 2.0f * step, scale2, far2));
-            h_add(f[b + 3], h_mid(t, f[b + 3], centre, end, 2.0f * step, scale2, far2));
+            const h_sample_t centre =
+                h_mid(t, b + 2, stride, bearing, turn, start, end, 4.0f * step, scale4, far4);
+            h_add(h, dh, b + 2, centre);
+            h_add(h, dh, b + 1,
+                  h_mid(t, b + 1, stride, bearing, turn, start, centre, 2.0f * step, scale2, far2));
+            h_add(h, dh, b + 3,
+                  h_mid(t, b + 3, stride, bearing, turn, centre, end, 2.0f * step, scale2, far2));
         } else if (block == 2) {
-            h_add(f[b + 1], h_mid(t, f[b + 1], start, end, 2.0f * step, scale2, far2));
+            h_add(h, dh, b + 1,
+                  h_mid(t, b + 1, stride, bearing, turn, start, end, 2.0f * step, scale2, far2));
         }
         start = end;
     }
-}
-
-/* A node's row from (H, cos theta, sin theta, dH/dtheta) to the channels H, H cos,
- * H sin and their slopes times the step. */
-SY_INLINE void node_channels(float *row, float step)
-{
-    const float h = row[0], c = row[1], s = row[2];
-    const float dh = row[3] * step, h_step = h * step;
-    row[1] = h * c;
-    row[2] = h * s;
-    row[3] = dh;
-    row[4] = dh * c - h_step * s;
-    row[5] = dh * s + h_step * c;
 }
 
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
@@ -750,62 +723,28 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     sy_sincos(sensor->kappa_rad, &work->cos_kappa, &sin_kappa);
     work->quality_scale = quality_scale(sensor->kappa_rad);
     work->quality = sensor->quality;
-
-    /* Columns 1 and 2 hold the node cosines and sines first, and are scaled by H last. */
-    float (*f)[SY_NODE_COLUMNS] = work->node; /* f[j]: node j */
-    int index = SY_TRIG_TABLE_SIZE / 2;       /* node 0 is theta = -pi */
-    for (int j = 0; j < m; j++) {
-        f[j][0] = 0.0f;
-        f[j][1] = sy_cos_table[index];
-        f[j][2] = sy_sin_table[index];
-        f[j][3] = 0.0f;
-        index += stride;
-        if (index >= SY_TRIG_TABLE_SIZE) {
-            index -= SY_TRIG_TABLE_SIZE;
-        }
-    }
+    memset(work->h, 0, (size_t)m * sizeof work->h[0]);
+    memset(work->dh, 0, (size_t)m * sizeof work->dh[0]);
     for (int k = 0; k < pois->count; k++) {
         if (pois->alpha[k] == 0.0f) {
             continue;
         }
         h_terms_t t;
         h_terms(pois, k, sensor->range_m, &t);
-        sample_point(&t, f, m, stride, work->step_rad);
+        const float bearing = (sy_wrap_pi(pois->theta_rad[k]) + SY_PI) / work->step_rad;
+        sample_point(&t, work->h, work->dh, m, stride, work->step_rad, bearing);
     }
-    const float step = work->step_rad;
-    for (int j = 0; j < m; j++) {
-        node_channels(f[j], step);
-    }
-    for (int i = 0; i < 6; i++) {
-        f[m][i] = f[0][i]; /* periodic copy of node 0 */
-    }
-    const float half = 0.5f * step, twelfth = step * (1.0f / 12.0f);
-    for (int i = 0; i < 3; i++) {
-        float sum = 0.0f, lost = 0.0f; /* Kahan summation: the integral is sum - lost */
-        float value = f[0][i], slope = f[0][3 + i];
-        f[0][6 + i] = 0.0f;
-        f[0][9 + i] = 0.0f;
-        float *row = f[1];
-        const float *end = f[m + 1];
-        do { /* each cell's Hermite integral, from w at u = 1 */
-            const float next_value = row[i], next_slope = row[3 + i];
-            const float term =
-                (half * (value + next_value) + twelfth * (slope - next_slope)) - lost;
-            const float next = sum + term;
-            lost = (next - sum) - term;
-            sum = next;
-            row[6 + i] = sum;
-            row[9 + i] = -lost;
-            value = next_value;
-            slope = next_slope;
-            row += SY_NODE_COLUMNS;
-        } while (row < end);
+    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. */
+    memcpy(work->h + m, work->h, (size_t)m * sizeof work->h[0]);
+    memcpy(work->dh + m, work->dh, (size_t)m * sizeof work->dh[0]);
+    for (int j = 0; j < 2; j++) {
+        work->h[2 * m + j] = work->h[j];
+        work->dh[2 * m + j] = work->dh[j];
     }
     return SY_OK;
 }
 
-sy_status_t sy_objective_eval(const sy_perception_work_t *work, const float *psi_rad, int n,
-                              float *gamma)
+sy_status_t sy_objective_eval(sy_perception_work_t *work, const float *psi_rad, int n, float *gamma)
 {
     if (!work || !psi_rad || !gamma) {
         return SY_ERR_NULL;
@@ -822,7 +761,7 @@ sy_status_t sy_objective_eval(const sy_perception_work_t *work, const float *psi
         return status;
     }
     for (int i = 0; i < n; i++) {
-        gamma[i] = objective_at(work, psi_rad[i]);
+        gamma[i] = objective_at(work, psi_rad[i], 0);
     }
     return SY_OK;
 }
@@ -830,7 +769,7 @@ sy_status_t sy_objective_eval(const sy_perception_work_t *work, const float *psi
 /* ---- the yaw search ----------------------------------------------------------------- */
 
 typedef struct {
-    const sy_perception_work_t *work;
+    sy_perception_work_t *work;
     float penalty;
     float psi_prev;
     int evaluations;
@@ -841,14 +780,14 @@ static float gamma_bar(penalised_t *g, float psi)
 {
     const float d = sy_wrap_pi(psi - g->psi_prev);
     g->evaluations++;
-    return objective_at(g->work, psi) - g->penalty * d * d;
+    return objective_at(g->work, psi, 0) - g->penalty * d * d;
 }
 
 static float gamma_bar_slope(penalised_t *g, float psi)
 {
     const float d = sy_wrap_pi(psi - g->psi_prev);
     g->evaluations++;
-    return objective_slope(g->work, psi) - 2.0f * g->penalty * d;
+    return objective_at(g->work, psi, 1) - 2.0f * g->penalty * d;
 }
 
 /* Root of the slope of Gamma-bar in [a, b] (slope(a) > 0 > slope(b)) by the Illinois
@@ -860,10 +799,12 @@ static float refine(penalised_t *g, float a, float slope_a, float b, float slope
     int side = 0;
     for (int iteration = 0; iteration < 10; iteration++) {
         const float next = (slope_a * b - slope_b * a) / (slope_a - slope_b);
-        const float slope = gamma_bar_slope(g, next);
-        const int converged = fabsf(next - x) < tolerance || slope == 0.0f;
+        if (fabsf(next - x) < tolerance) {
+            return next; /* converged: its slope is not needed */
+        }
         x = next;
-        if (converged) {
+        const float slope = gamma_bar_slope(g, x);
+        if (slope == 0.0f) {
             break;
         }
         if (slope > 0.0f) {
@@ -935,54 +876,13 @@ static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, in
     return found;
 }
 
-/* The grid points of one repeat: i = first, first + period, ... < steps, whose psi is
- * table entry `index` for the first and advances by index_step entries (the edges by
- * `cells`). `binary` is a constant at each call, so the loop is specialised per quality.
- * Writes Gamma to grid[i]; returns the largest. */
-SY_INLINE float search_residue(const sy_perception_work_t *work, edge_t lo, edge_t hi, int first,
-                               int period, int steps, int index, int index_step, int cells,
-                               float *grid, int binary)
-{
-    const float scale = quality_scale_of(work);
-    const float *begin = work->node[0], *end = work->node[work->grid_nodes];
-    const int row_step = cells * SY_NODE_COLUMNS;
-    const float *a = work->node[lo.cell], *b = work->node[hi.cell];
-    int turns = hi.turns - lo.turns;
-    float offset[6];
-    turn_offsets(work, turns, offset);
-    float gamma_max = -INFINITY;
-    for (int i = first; i < steps; i += period) {
-        const float gamma = scale * rows_gamma(work, a, b, offset, lo.k, hi.k, sy_cos_table[index],
-                                               sy_sin_table[index], binary);
-        grid[i] = gamma;
-        gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
-        a += row_step;
-        b += row_step;
-        if (a >= end || b >= end) { /* an edge passes -pi: rare, so recompute the offsets */
-            if (a >= end) {
-                a -= end - begin;
-                turns--;
-            }
-            if (b >= end) {
-                b -= end - begin;
-                turns++;
-            }
-            turn_offsets(work, turns, offset);
-        }
-        index += index_step;
-        if (index >= SY_TRIG_TABLE_SIZE) {
-            index -= SY_TRIG_TABLE_SIZE;
-        }
-    }
-    return gamma_max;
-}
-
 /* Gamma-bar on the search grid; returns the largest Gamma (without penalty). Points r,
- * r + period, ... share their edges' fractions and offsets from psi, hence the edge
- * weights; each point then costs the node integrals and two 4-term edge parts. */
+ * r + period, ... share their edges' fractions and offsets from psi, hence the window
+ * weights: each repeat builds them once, and each point is then a dot product. */
 static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int steps, float *grid)
 {
-    const sy_perception_work_t *work = g->work;
+    sy_perception_work_t *work = g->work;
+    const int m = work->grid_nodes;
     int divisor = search_stride, rest = work->table_stride; /* gcd of the two strides */
     while (rest != 0) {
         const int next = divisor % rest;
@@ -991,28 +891,38 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     }
     const int period = work->table_stride / divisor;                 /* points per repeat */
     const int advance = period * search_stride / work->table_stride; /* cells per repeat */
-    const int index_step = period * search_stride;                   /* table entries */
     const float sigma_quanta = work->half_fov_rad * (1.0f / TABLE_STEP_RAD);
     const float sigma_whole = sy_floor(sigma_quanta);
     const int sigma_int = (int)sigma_whole;
     const float sigma_frac = sigma_quanta - sigma_whole;
+    const float scale = quality_scale_of(work) * work->step_rad;
     const float step = SY_TWO_PI / (float)steps;
     float gamma_max = -INFINITY;
     for (int r = 0; r < period && r < steps; r++) {
         const int quanta = r * search_stride; /* psi_r = -pi + quanta * 0.5 deg */
-        int index = (quanta + SY_TRIG_TABLE_SIZE / 2) % SY_TRIG_TABLE_SIZE;
-        const grid_point_t lo_point = (sigma_frac > 0.0f)
-                                          ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
-                                          : locate(work, quanta - sigma_int, 0.0f);
-        const edge_t lo = edge_at(work, lo_point, sy_cos_table[index], sy_sin_table[index]);
-        const edge_t hi = edge_at(work, locate(work, quanta + sigma_int, sigma_frac),
-                                  sy_cos_table[index], sy_sin_table[index]);
-        const float top = (work->quality == SY_QUALITY_BINARY)
-                              ? search_residue(work, lo, hi, r, period, steps, index, index_step,
-                                               advance, grid, 1)
-                              : search_residue(work, lo, hi, r, period, steps, index, index_step,
-                                               advance, grid, 0);
-        gamma_max = (top > gamma_max) ? top : gamma_max;
+        const int index = (quanta + SY_TRIG_TABLE_SIZE / 2) % SY_TRIG_TABLE_SIZE;
+        window_t win;
+        win.cos_psi = sy_trig_table[index][0];
+        win.sin_psi = sy_trig_table[index][1];
+        win.lo = (sigma_frac > 0.0f) ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
+                                     : locate(work, quanta - sigma_int, 0.0f);
+        win.hi = locate(work, quanta + sigma_int, sigma_frac);
+        window_weights(work, &win, 0);
+        int first = work->weight_first;
+        for (int i = r; i < steps; i += 2 * period) { /* points i and i + period */
+            int second = first + advance;
+            second -= (second >= m) ? m : 0;
+            float sums[2];
+            window_dot2(work, first, second, sums);
+            grid[i] = scale * sums[0];
+            gamma_max = (grid[i] > gamma_max) ? grid[i] : gamma_max;
+            if (i + period < steps) {
+                grid[i + period] = scale * sums[1];
+                gamma_max = (grid[i + period] > gamma_max) ? grid[i + period] : gamma_max;
+            }
+            first = second + advance;
+            first -= (first >= m) ? m : 0;
+        }
     }
     if (g->penalty > 0.0f) { /* eq. ObjectiveFunction5, in its own pass */
         for (int i = 0; i < steps; i++) {

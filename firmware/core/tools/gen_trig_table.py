@@ -1,4 +1,4 @@
-"""Generate firmware/core/src/trig_table.c: cos and sin at every 0.5 deg.
+"""Generate firmware/core/src/trig_table.c: (cos, sin) pairs at every 0.5 deg.
 
 Deterministic (no timestamps); tests/test_tables.py regenerates it and diffs.
 Run: python3 firmware/core/tools/gen_trig_table.py > firmware/core/src/trig_table.c
@@ -16,14 +16,15 @@ def render() -> str:
         '#include "trig_table.h"',
         "",
     ]
-    for name, fn in (("sy_cos_table", math.cos), ("sy_sin_table", math.sin)):
-        lines.append(f"const float {name}[SY_TRIG_TABLE_SIZE] = {{")
-        values = [fn(2.0 * math.pi * k / SIZE) for k in range(SIZE)]
-        for start in range(0, SIZE, 4):
-            chunk = ", ".join(f"{v: .9e}f" for v in values[start : start + 4])
-            lines.append(f"    {chunk},")
-        lines.append("};")
-        lines.append("")
+    lines.append("const float sy_trig_table[SY_TRIG_TABLE_SIZE][2] = {")
+    for k in range(0, SIZE, 2):
+        pairs = []
+        for j in (k, k + 1):
+            angle = 2.0 * math.pi * j / SIZE
+            pairs.append(f"{{{math.cos(angle): .9e}f, {math.sin(angle): .9e}f}}")
+        lines.append(f"    {', '.join(pairs)},")
+    lines.append("};")
+    lines.append("")
     return "\n".join(lines)
 
 

@@ -17,7 +17,6 @@
 #define SY_MIN_SEARCH      4   /* coarsest search grid: 90 deg */
 #define SY_MAX_CANDIDATES  8   /* grid local maxima refined by the yaw search */
 #define SY_TRIG_TABLE_SIZE 720 /* cos/sin table at 0.5 deg */
-#define SY_NODE_COLUMNS    12  /* per H node: 3 channels x (value, slope, integral, compensation) */
 /* Input bounds: beyond them float32 intermediates could overflow (status SY_ERR_RANGE). */
 #define SY_RISK_EXP_MAX      20.0f /* clamp of -gamma*h in eq. Peak (status SY_CLAMPED) */
 #define SY_ALPHA_MAX         1e20f /* peak height alpha_k and alpha_obs * e^SY_RISK_EXP_MAX */

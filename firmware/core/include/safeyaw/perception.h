@@ -10,9 +10,10 @@
  *  - H uses atan2 instead of the paper's arctan of a quotient, which is wrong
  *    by pi wherever 2c + b*rho < 0 (obstacle inside the range, large beta).
  *  - H and its analytic slope are sampled once per call on a uniform grid;
- *    Gamma at any psi comes from cumulative integrals of the cubic Hermite
- *    interpolants of H, H cos(theta), H sin(theta), so the whole search grid
- *    costs O(1) per point.
+ *    Gamma at any psi is the window integral of the cubic Hermite interpolant
+ *    of Q H: a dot product of weights with the window's node values, and the
+ *    search grid reuses one set of weights for all points with the same edge
+ *    fractions.
  *  - The best grid local maxima are refined by regula falsi on the exact slope
  *    of the same interpolant, so psi_d is not limited to the search increment.
  * Angle steps (H sampling and search increment) must be multiples of 0.5 deg
@@ -50,25 +51,25 @@ typedef struct {
     float beta_per_m2[SY_MAX_POIS]; /* beta_k: dissipation, > 0 [1/m^2] */
 } sy_pois_t;
 
-/* Caller-owned workspace: H sampled on the grid and its cumulative integrals. */
+/* Caller-owned workspace: H and its slope sampled on the grid, and scratch. */
 typedef struct {
-    int grid_nodes;                               /* M: samples of H on [-pi, pi) */
-    int table_stride;                             /* grid step in 0.5 deg table entries */
-    float step_rad;                               /* 2 pi / M [rad] */
-    float half_fov_rad;                           /* copied from the sensor [rad] */
-    float cos_kappa;                              /* cos(kappa) */
-    float quality_scale;                          /* 1 / (1 - cos kappa), from 2 sin^2(kappa/2) */
-    int quality;                                  /* sy_quality_t */
-    float node[SY_MAX_GRID + 1][SY_NODE_COLUMNS]; /* row j is node j, row M repeats node 0:
-                                                     H, H cos(theta), H sin(theta), their
-                                                     slopes times the H step, their
-                                                     integrals from -pi to the node (row M:
-                                                     over a turn) and the integrals' Kahan
-                                                     compensations */
-    float gamma_grid[SY_MAX_SEARCH];              /* Gamma-bar on the search grid */
-    int candidate_index[SY_MAX_CANDIDATES];       /* grid maxima to refine, best first */
-    float candidate_value[SY_MAX_CANDIDATES];     /* their grid-parabola vertex values */
-    sy_pois_t pois;                               /* points built by sy_perception_step */
+    int grid_nodes;                           /* M: samples of H on [-pi, pi) */
+    int table_stride;                         /* grid step in 0.5 deg table entries */
+    float step_rad;                           /* 2 pi / M [rad] */
+    float half_fov_rad;                       /* copied from the sensor [rad] */
+    float cos_kappa;                          /* cos(kappa) */
+    float quality_scale;                      /* 1 / (1 - cos kappa), from 2 sin^2(kappa/2) */
+    int quality;                              /* sy_quality_t */
+    float h[2 * SY_MAX_GRID + 2];             /* H at node j (theta = -pi + j step), then
+                                                 periodic copies: node M + j is node j */
+    float dh[2 * SY_MAX_GRID + 2];            /* dH/dtheta, same layout */
+    float weight[SY_MAX_GRID + 2];            /* scratch: Gamma's weights on H ... */
+    float weight_d[4];                        /* ... and on dH at a window's edge nodes */
+    int weight_first, weight_count;           /* their first node and node count */
+    float gamma_grid[SY_MAX_SEARCH];          /* Gamma-bar on the search grid */
+    int candidate_index[SY_MAX_CANDIDATES];   /* grid maxima to refine, best first */
+    float candidate_value[SY_MAX_CANDIDATES]; /* their grid-parabola vertex values */
+    sy_pois_t pois;                           /* points built by sy_perception_step */
 } sy_perception_work_t;
 
 typedef struct {
@@ -116,11 +117,12 @@ sy_status_t sy_quality(const sy_sensor_t *sensor, const float *delta_rad, int n,
  * dH/dtheta (as the H grid samples it) when dh_dtheta is not NULL. */
 sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
                                const float *theta_rad, int n, float *h, float *dh_dtheta);
-/* Sample H on the grid of search->h_step_rad and build the cumulative sums. */
+/* Sample H and dH/dtheta on the grid of search->h_step_rad. */
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
                                  const sy_search_t *search, sy_perception_work_t *work);
-/* Gamma (eq. ObjectiveFunction4) at n yaw angles from a prepared workspace. */
-sy_status_t sy_objective_eval(const sy_perception_work_t *work, const float *psi_rad, int n,
+/* Gamma (eq. ObjectiveFunction4) at n yaw angles from a prepared workspace (which
+ * holds the scratch weights, hence not const). */
+sy_status_t sy_objective_eval(sy_perception_work_t *work, const float *psi_rad, int n,
                               float *gamma);
 /* Eqs. ObjectiveFunction5 and DesiredYaw: global maximiser of Gamma-bar. */
 sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
