@@ -449,8 +449,11 @@ SY_INLINE grid_point_t locate_angle(const sy_perception_work_t *work, float thet
  * partial cells. That is linear in the node data, so Gamma is a dot product of fixed
  * weights with H on nodes A .. B+1 and with D on A, A+1, B, B+1. The weights depend on
  * theta_n - psi only: the grid search builds them once per repeat of the edge
- * fractions. The sums run over the window alone, so the rounding scales with the
- * window, not with the whole turn (a narrow camera needs that).
+ * fractions. At a single psi (the refinement, sy_objective_eval) the trapezoid part is
+ * instead k . sum_{n=A..B} H_n (cos theta_n, sin theta_n, 1), since its weights are
+ * linear in the node's cos and sin; those sums are kept for the next psi on the same
+ * nodes. The sums run over the window alone, so the rounding scales with the window,
+ * not with the whole turn (a narrow camera needs that).
  *
  * dGamma/dpsi is the same form with (a_n, b_n) -> (da_n/dpsi, db_n/dpsi) =
  * (-b_n / h, h (a_n + cos kappa)) (binary: 0, 0) plus the edges' motion,
@@ -533,16 +536,15 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win, 
     ed[1] = (l3 * a1 + c3 * da1) * step;
 }
 
-/* The weights of Gamma (slope = 0) or of dGamma/dpsi (slope = 1) for window `win`,
- * into work->weight (nodes first .. first + count - 1) and work->weight_d (D at the
- * first two and the last two of them). */
-static void window_weights(sy_perception_work_t *work, const window_t *win, int slope)
+/* The weights of Gamma for window `win`, into work->weight (nodes first .. first +
+ * count - 1) and work->weight_d (D at the first two and the last two of them). */
+static void window_weights(sy_perception_work_t *work, const window_t *win)
 {
     const int span = window_span(work, win);
     float k[3], eh_lo[2], eh_hi[2];
-    interior_coefficients(work, win, slope, k);
-    edge_weights(work, win, win->lo, -1.0f, slope, eh_lo, work->weight_d);
-    edge_weights(work, win, win->hi, 1.0f, slope, eh_hi, work->weight_d + 2);
+    interior_coefficients(work, win, 0, k);
+    edge_weights(work, win, win->lo, -1.0f, 0, eh_lo, work->weight_d);
+    edge_weights(work, win, win->hi, 1.0f, 0, eh_hi, work->weight_d + 2);
     float *wh = work->weight;
     work->weight_first = win->lo.cell;
     work->weight_count = span + 2;
@@ -560,6 +562,35 @@ static void window_weights(sy_perception_work_t *work, const window_t *win, int 
     wh[1] += eh_lo[1];
     wh[span] += eh_hi[0];
     wh[span + 1] += eh_hi[1];
+}
+
+/* sum H_n (cos theta_n, sin theta_n, 1) over nodes first .. first + span, kept in the
+ * workspace for the next call on the same nodes. */
+static const float *interior_sums(sy_perception_work_t *work, int first, int span)
+{
+    float *sums = work->interior_sums;
+    if (first == work->interior_first && span == work->interior_span) {
+        return sums;
+    }
+    const int stride = work->table_stride;
+    int index = SY_TRIG_TABLE_SIZE / 2 + first * stride; /* node first */
+    index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
+    const float *h = work->h + first, *end = h + span + 1;
+    float c = 0.0f, s = 0.0f, total = 0.0f;
+    do {
+        const float value = *h++;
+        c += value * sy_trig_table[index][0];
+        s += value * sy_trig_table[index][1];
+        total += value;
+        index += stride;
+        index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
+    } while (h < end);
+    sums[0] = c;
+    sums[1] = s;
+    sums[2] = total;
+    work->interior_first = first;
+    work->interior_span = span;
+    return sums;
 }
 
 SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
@@ -604,10 +635,18 @@ SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad
 static float objective_at(sy_perception_work_t *work, float psi_rad, int slope)
 {
     const window_t w = window_around(work, psi_rad);
-    window_weights(work, &w, slope);
-    float sums[2];
-    window_dot2(work, work->weight_first, work->weight_first, sums);
-    return quality_scale_of(work) * work->step_rad * sums[0];
+    const int span = window_span(work, &w);
+    float k[3], eh_lo[2], ed_lo[2], eh_hi[2], ed_hi[2];
+    interior_coefficients(work, &w, slope, k);
+    edge_weights(work, &w, w.lo, -1.0f, slope, eh_lo, ed_lo);
+    edge_weights(work, &w, w.hi, 1.0f, slope, eh_hi, ed_hi);
+    const float *sums = interior_sums(work, w.lo.cell, span);
+    const float *h = work->h + w.lo.cell, *d = work->dh + w.lo.cell;
+    const float edges = (eh_lo[0] * h[0] + eh_lo[1] * h[1]) + (ed_lo[0] * d[0] + ed_lo[1] * d[1]) +
+                        (eh_hi[0] * h[span] + eh_hi[1] * h[span + 1]) +
+                        (ed_hi[0] * d[span] + ed_hi[1] * d[span + 1]);
+    const float interior = (k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2];
+    return quality_scale_of(work) * work->step_rad * (interior + edges);
 }
 
 /* Far from a point's bearing, a node takes H_k and its slope from the Hermite cubic
@@ -723,6 +762,7 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     sy_sincos(sensor->kappa_rad, &work->cos_kappa, &sin_kappa);
     work->quality_scale = quality_scale(sensor->kappa_rad);
     work->quality = sensor->quality;
+    work->interior_span = -1; /* no interior sums kept */
     memset(work->h, 0, (size_t)m * sizeof work->h[0]);
     memset(work->dh, 0, (size_t)m * sizeof work->dh[0]);
     for (int k = 0; k < pois->count; k++) {
@@ -845,20 +885,14 @@ static int insert_candidate(sy_perception_work_t *work, int found, int capacity,
 }
 
 /* Grid local maxima (right end of plateaus), ranked by their parabola vertex;
- * returns how many were kept. */
+ * returns how many were kept. grid[steps] must repeat grid[0]. */
 static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, int capacity)
 {
     const float *grid = work->gamma_grid;
     int found = 0;
-    int best_index = 0;
-    float best = grid[0];
     float left = grid[steps - 1], centre = grid[0]; /* carried along: one load per point */
     for (int i = 0; i < steps; i++) {
-        const float right = grid[(i + 1 == steps) ? 0 : i + 1];
-        if (centre > best) {
-            best = centre;
-            best_index = i;
-        }
+        const float right = grid[i + 1];
         if (centre >= left && centre > right) {
             const float den = left - 2.0f * centre + right;
             const float shift = (den < 0.0f) ? 0.5f * (left - right) / den : 0.0f;
@@ -869,8 +903,12 @@ static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, in
         centre = right;
     }
     if (found == 0) { /* flat everywhere: take the grid argmax */
-        work->candidate_index[0] = best_index;
-        work->candidate_value[0] = grid[best_index];
+        int best = 0;
+        for (int i = 1; i < steps; i++) {
+            best = (grid[i] > grid[best]) ? i : best;
+        }
+        work->candidate_index[0] = best;
+        work->candidate_value[0] = grid[best];
         found = 1;
     }
     return found;
@@ -907,7 +945,7 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
         win.lo = (sigma_frac > 0.0f) ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
                                      : locate(work, quanta - sigma_int, 0.0f);
         win.hi = locate(work, quanta + sigma_int, sigma_frac);
-        window_weights(work, &win, 0);
+        window_weights(work, &win);
         int first = work->weight_first;
         for (int i = r; i < steps; i += 2 * period) { /* points i and i + period */
             int second = first + advance;
@@ -930,6 +968,7 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
             grid[i] -= g->penalty * d * d;
         }
     }
+    grid[steps] = grid[0]; /* periodic copy for the candidate scan */
     g->evaluations += steps;
     return gamma_max;
 }

@@ -66,7 +66,9 @@ typedef struct {
     float weight[SY_MAX_GRID + 2];            /* scratch: Gamma's weights on H ... */
     float weight_d[4];                        /* ... and on dH at a window's edge nodes */
     int weight_first, weight_count;           /* their first node and node count */
-    float gamma_grid[SY_MAX_SEARCH];          /* Gamma-bar on the search grid */
+    float interior_sums[3];                   /* scratch: sum H (cos, sin, 1) over nodes ... */
+    int interior_first, interior_span;        /* ... first .. first + span */
+    float gamma_grid[SY_MAX_SEARCH + 1];      /* Gamma-bar on the search grid, then node 0 again */
     int candidate_index[SY_MAX_CANDIDATES];   /* grid maxima to refine, best first */
     float candidate_value[SY_MAX_CANDIDATES]; /* their grid-parabola vertex values */
     sy_pois_t pois;                           /* points built by sy_perception_step */
