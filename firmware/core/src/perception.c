@@ -598,26 +598,41 @@ SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
     return (work->quality == SY_QUALITY_BINARY) ? 1.0f : work->quality_scale;
 }
 
-/* The weighted sums at the windows starting at nodes first0 and first1 (the same
- * weights), before the factor scale h; two at once share the weight loads. Out of line,
- * so the loop keeps its pointers in registers. */
-static SY_NOINLINE void window_dot2(const sy_perception_work_t *work, int first0, int first1,
-                                    float out[2])
+/* The weighted sums, before the factor scale h, at the four windows starting at node
+ * `first` and every `advance` nodes after it; four at once share the weight loads. Out
+ * of line, so the loop keeps its pointers in registers. */
+static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first, int advance,
+                                    float out[4])
 {
+    const int m = work->grid_nodes;
+    int f1 = first + advance;
+    f1 -= (f1 >= m) ? m : 0;
+    int f2 = f1 + advance;
+    f2 -= (f2 >= m) ? m : 0;
+    int f3 = f2 + advance;
+    f3 -= (f3 >= m) ? m : 0;
     const float *wd = work->weight_d;
-    const float *h0 = work->h + first0, *h1 = work->h + first1;
-    const float *d0 = work->dh + first0, *d1 = work->dh + first1;
     const int last = work->weight_count - 2;
+    const float *d0 = work->dh + first, *d1 = work->dh + f1;
+    const float *d2 = work->dh + f2, *d3 = work->dh + f3;
     float s0 = wd[0] * d0[0] + wd[1] * d0[1] + wd[2] * d0[last] + wd[3] * d0[last + 1];
     float s1 = wd[0] * d1[0] + wd[1] * d1[1] + wd[2] * d1[last] + wd[3] * d1[last + 1];
+    float s2 = wd[0] * d2[0] + wd[1] * d2[1] + wd[2] * d2[last] + wd[3] * d2[last + 1];
+    float s3 = wd[0] * d3[0] + wd[1] * d3[1] + wd[2] * d3[last] + wd[3] * d3[last + 1];
+    const float *h0 = work->h + first, *h1 = work->h + f1;
+    const float *h2 = work->h + f2, *h3 = work->h + f3;
     const float *w = work->weight, *end = w + last + 2;
     do {
         const float weight = *w++;
         s0 += weight * *h0++;
         s1 += weight * *h1++;
+        s2 += weight * *h2++;
+        s3 += weight * *h3++;
     } while (w < end);
     out[0] = s0;
     out[1] = s1;
+    out[2] = s2;
+    out[3] = s3;
 }
 
 /* The window around psi. */
@@ -658,7 +673,7 @@ static float objective_at(sy_perception_work_t *work, float psi_rad, int slope)
  * for L = 4 beyond 12 steps, the thresholds used. psi_d accuracy is unchanged at the
  * 0.5 deg target, Gamma stays within 3e-5 on the 1 deg test grid (README, Accuracy). */
 #define SY_FAR_STEPS_2 4  /* steps from the bearing beyond which L = 2 midpoints are used */
-#define SY_FAR_STEPS_4 12 /* the same for L = 4 */
+#define SY_FAR_STEPS_4 10 /* the same for L = 4 */
 
 typedef struct {
     float h, dh; /* H_k and dH_k/dtheta at a node */
@@ -774,12 +789,15 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
         const float bearing = (sy_wrap_pi(pois->theta_rad[k]) + SY_PI) / work->step_rad;
         sample_point(&t, work->h, work->dh, m, stride, work->step_rad, bearing);
     }
-    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. */
-    memcpy(work->h + m, work->h, (size_t)m * sizeof work->h[0]);
-    memcpy(work->dh + m, work->dh, (size_t)m * sizeof work->dh[0]);
-    for (int j = 0; j < 2; j++) {
-        work->h[2 * m + j] = work->h[j];
-        work->dh[2 * m + j] = work->dh[j];
+    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
+     * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
+     * (one more for rounding). */
+    const float spans = 2.0f * work->half_fov_rad / work->step_rad;
+    const int copies = (spans < (float)m) ? (int)spans + 3 : m + 2;
+    for (int j = 0; j < copies; j++) {
+        const int node = (j < m) ? j : j - m;
+        work->h[m + j] = work->h[node];
+        work->dh[m + j] = work->dh[node];
     }
     return SY_OK;
 }
@@ -947,19 +965,15 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
         win.hi = locate(work, quanta + sigma_int, sigma_frac);
         window_weights(work, &win);
         int first = work->weight_first;
-        for (int i = r; i < steps; i += 2 * period) { /* points i and i + period */
-            int second = first + advance;
-            second -= (second >= m) ? m : 0;
-            float sums[2];
-            window_dot2(work, first, second, sums);
-            grid[i] = scale * sums[0];
-            gamma_max = (grid[i] > gamma_max) ? grid[i] : gamma_max;
-            if (i + period < steps) {
-                grid[i + period] = scale * sums[1];
-                gamma_max = (grid[i + period] > gamma_max) ? grid[i + period] : gamma_max;
+        for (int i = r; i < steps; i += 4 * period) { /* points i, i + period, ... */
+            float sums[4];
+            window_dot4(work, first, advance, sums); /* past the last point: discarded */
+            for (int n = 0; n < 4 && i + n * period < steps; n++) {
+                const float gamma = scale * sums[n];
+                grid[i + n * period] = gamma;
+                gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
             }
-            first = second + advance;
-            first -= (first >= m) ? m : 0;
+            first = (first + 4 * advance) % m;
         }
     }
     if (g->penalty > 0.0f) { /* eq. ObjectiveFunction5, in its own pass */
