@@ -19,7 +19,7 @@ static int finite_in(float x, float lo, float hi)
     return isfinite(x) && x >= lo && x <= hi;
 }
 
-static sy_status_t check_scalar(float x, float lo, float hi)
+SY_INLINE sy_status_t check_scalar(float x, float lo, float hi)
 {
     if (!isfinite(x)) {
         return SY_ERR_NONFINITE;
@@ -101,7 +101,8 @@ static int table_stride(float step_rad, int min_steps, int max_steps)
     return stride;
 }
 
-static sy_status_t check_search(const sy_search_t *search)
+/* Also gives the table strides of the search increment and of the H step. */
+static sy_status_t check_search(const sy_search_t *search, int *search_stride, int *h_stride)
 {
     if (!search) {
         return SY_ERR_NULL;
@@ -110,10 +111,10 @@ static sy_status_t check_search(const sy_search_t *search)
         !isfinite(search->penalty)) {
         return SY_ERR_NONFINITE;
     }
-    if (!table_stride(search->increment_rad, SY_MIN_SEARCH, SY_MAX_SEARCH) ||
-        !table_stride(search->h_step_rad, SY_MIN_GRID, SY_MAX_GRID) ||
-        !finite_in(search->penalty, 0.0f, SY_RATE_MAX) || search->max_candidates < 1 ||
-        search->max_candidates > SY_MAX_CANDIDATES) {
+    *search_stride = table_stride(search->increment_rad, SY_MIN_SEARCH, SY_MAX_SEARCH);
+    *h_stride = table_stride(search->h_step_rad, SY_MIN_GRID, SY_MAX_GRID);
+    if (!*search_stride || !*h_stride || !finite_in(search->penalty, 0.0f, SY_RATE_MAX) ||
+        search->max_candidates < 1 || search->max_candidates > SY_MAX_CANDIDATES) {
         return SY_ERR_RANGE;
     }
     return SY_OK;
@@ -322,16 +323,17 @@ static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
     const float beta = pois->beta_per_m2[k], r = pois->r_m[k], alpha = pois->alpha[k];
     const float ck = beta * r * r + 1.0f;
     const float root = sqrtf(beta);
+    const float inv_ck = 1.0f / ck, inv_root = 1.0f / root; /* two divisions, not five */
     sy_sincos(pois->theta_rad[k], &t->cos_theta, &t->sin_theta);
     t->g = beta * r * r;
     t->y0 = ck;
     t->y1 = beta * r * rho;
     t->e = rho * root;
-    t->x0 = beta * rho * rho / ck;
-    t->x1 = 2.0f * beta * r * rho / ck;
-    t->a0 = alpha / (2.0f * beta);
-    t->a1 = alpha * r / root;
-    t->a2 = alpha * r * rho / ck;
+    t->x0 = beta * rho * rho * inv_ck;
+    t->x1 = 2.0f * beta * r * rho * inv_ck;
+    t->a0 = 0.5f * alpha * (inv_root * inv_root);
+    t->a1 = alpha * r * inv_root;
+    t->a2 = alpha * r * rho * inv_ck;
     t->a3 = t->a1 * ck;
 }
 
@@ -482,7 +484,8 @@ SY_INLINE void interior_coefficients(const sy_perception_work_t *work, const win
 
 /* The weights of one window edge on H (eh) and D (ed) at the nodes C, C + 1 of its
  * cell: the trapezoid's end correction at C and the partial cell, with sign -1 at the
- * low edge and +1 at the high one (slope = 1: their d/dpsi, with the edge's motion).
+ * low edge and +1 at the high one; and when slope_h is not NULL their d/dpsi, with the
+ * edge's motion, in slope_h and slope_d.
  * The cubic Hermite interpolant on a cell from (f_C, d_C, f_C+1, d_C+1), d the slope
  * times the step, integrates over [C, C + u] (in steps) with weights
  *   w(u) = (u - u^3 + u^4/2, u^2 (1/2 - 2u/3 + u^2/4), u^3 (1 - u/2), u^3 (u/4 - 1/3)),
@@ -491,7 +494,7 @@ SY_INLINE void interior_coefficients(const sy_perception_work_t *work, const win
  * cubic through four values, matches H's analytic slope: about 10x smaller error at the
  * same step, so H needs half the samples. */
 static void edge_weights(const sy_perception_work_t *work, const window_t *win, grid_point_t p,
-                         float sign, int slope, float eh[2], float ed[2])
+                         float sign, float eh[2], float ed[2], float *slope_h, float *slope_d)
 {
     const float step = work->step_rad;
     const float u = p.u, u2 = u * u, u3 = u2 * u;
@@ -513,11 +516,11 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win, 
         a1 = (cc * sy_trig_table[next][0] + sc * sy_trig_table[next][1]) - work->cos_kappa;
         b1 = (sc * sy_trig_table[next][0] - cc * sy_trig_table[next][1]) * step;
     }
-    if (!slope) {
-        eh[0] = c0 * a0 + c1 * b0;
-        eh[1] = c2 * a1 + c3 * b1;
-        ed[0] = c1 * a0 * step;
-        ed[1] = c3 * a1 * step;
+    eh[0] = c0 * a0 + c1 * b0;
+    eh[1] = c2 * a1 + c3 * b1;
+    ed[0] = c1 * a0 * step;
+    ed[1] = c3 * a1 * step;
+    if (!slope_h) {
         return;
     }
     const float inv_step = (float)work->grid_nodes * (1.0f / SY_TWO_PI);
@@ -530,10 +533,10 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win, 
     const float da0 = binary ? 0.0f : -b0 * inv_step, da1 = binary ? 0.0f : -b1 * inv_step;
     const float db0 = binary ? 0.0f : (a0 + work->cos_kappa) * step;
     const float db1 = binary ? 0.0f : (a1 + work->cos_kappa) * step;
-    eh[0] = (l0 * a0 + l1 * b0) + (c0 * da0 + c1 * db0);
-    eh[1] = (l2 * a1 + l3 * b1) + (c2 * da1 + c3 * db1);
-    ed[0] = (l1 * a0 + c1 * da0) * step;
-    ed[1] = (l3 * a1 + c3 * da1) * step;
+    slope_h[0] = (l0 * a0 + l1 * b0) + (c0 * da0 + c1 * db0);
+    slope_h[1] = (l2 * a1 + l3 * b1) + (c2 * da1 + c3 * db1);
+    slope_d[0] = (l1 * a0 + c1 * da0) * step;
+    slope_d[1] = (l3 * a1 + c3 * da1) * step;
 }
 
 /* The weights of Gamma for window `win`, into work->weight (nodes first .. first +
@@ -543,8 +546,8 @@ static void window_weights(sy_perception_work_t *work, const window_t *win)
     const int span = window_span(work, win);
     float k[3], eh_lo[2], eh_hi[2];
     interior_coefficients(work, win, 0, k);
-    edge_weights(work, win, win->lo, -1.0f, 0, eh_lo, work->weight_d);
-    edge_weights(work, win, win->hi, 1.0f, 0, eh_hi, work->weight_d + 2);
+    edge_weights(work, win, win->lo, -1.0f, eh_lo, work->weight_d, 0, 0);
+    edge_weights(work, win, win->hi, 1.0f, eh_hi, work->weight_d + 2, 0, 0);
     float *wh = work->weight;
     work->weight_first = win->lo.cell;
     work->weight_count = span + 2;
@@ -564,14 +567,19 @@ static void window_weights(sy_perception_work_t *work, const window_t *win)
     wh[span + 1] += eh_hi[1];
 }
 
-/* sum H_n (cos theta_n, sin theta_n, 1) over nodes first .. first + span, kept in the
- * workspace for the next call on the same nodes. */
+/* sum H_n (cos theta_n, sin theta_n, 1) over nodes first .. first + span. The last two
+ * node ranges are kept in the workspace: a refinement brackets a maximum between two
+ * grid points, whose windows differ by a node, and its trials fall on one of them. */
 static const float *interior_sums(sy_perception_work_t *work, int first, int span)
 {
-    float *sums = work->interior_sums;
-    if (first == work->interior_first && span == work->interior_span) {
-        return sums;
+    for (int e = 0; e < 2; e++) {
+        if (first == work->interior_first[e] && span == work->interior_span[e]) {
+            return work->interior_sums[e];
+        }
     }
+    const int entry = work->interior_next;
+    work->interior_next = 1 - entry;
+    float *sums = work->interior_sums[entry];
     const int stride = work->table_stride;
     int index = SY_TRIG_TABLE_SIZE / 2 + first * stride; /* node first */
     index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
@@ -588,8 +596,8 @@ static const float *interior_sums(sy_perception_work_t *work, int first, int spa
     sums[0] = c;
     sums[1] = s;
     sums[2] = total;
-    work->interior_first = first;
-    work->interior_span = span;
+    work->interior_first[entry] = first;
+    work->interior_span[entry] = span;
     return sums;
 }
 
@@ -646,22 +654,31 @@ SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad
     return w;
 }
 
-/* Gamma (eq. ObjectiveFunction4, slope = 0) or dGamma/dpsi (slope = 1) at any psi. */
-static float objective_at(sy_perception_work_t *work, float psi_rad, int slope)
+/* Gamma (eq. ObjectiveFunction4) at any psi, and dGamma/dpsi in *slope unless NULL. */
+static float objective_at(sy_perception_work_t *work, float psi_rad, float *slope)
 {
     const window_t w = window_around(work, psi_rad);
     const int span = window_span(work, &w);
-    float k[3], eh_lo[2], ed_lo[2], eh_hi[2], ed_hi[2];
-    interior_coefficients(work, &w, slope, k);
-    edge_weights(work, &w, w.lo, -1.0f, slope, eh_lo, ed_lo);
-    edge_weights(work, &w, w.hi, 1.0f, slope, eh_hi, ed_hi);
+    float eh[2][2], ed[2][2], sh[2][2], sd[2][2]; /* [low, high edge][node] */
+    edge_weights(work, &w, w.lo, -1.0f, eh[0], ed[0], slope ? sh[0] : 0, sd[0]);
+    edge_weights(work, &w, w.hi, 1.0f, eh[1], ed[1], slope ? sh[1] : 0, sd[1]);
     const float *sums = interior_sums(work, w.lo.cell, span);
     const float *h = work->h + w.lo.cell, *d = work->dh + w.lo.cell;
-    const float edges = (eh_lo[0] * h[0] + eh_lo[1] * h[1]) + (ed_lo[0] * d[0] + ed_lo[1] * d[1]) +
-                        (eh_hi[0] * h[span] + eh_hi[1] * h[span + 1]) +
-                        (ed_hi[0] * d[span] + ed_hi[1] * d[span + 1]);
-    const float interior = (k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2];
-    return quality_scale_of(work) * work->step_rad * (interior + edges);
+    const float scale = quality_scale_of(work) * work->step_rad;
+    float k[3];
+    if (slope) {
+        interior_coefficients(work, &w, 1, k);
+        const float edges = (sh[0][0] * h[0] + sh[0][1] * h[1]) +
+                            (sd[0][0] * d[0] + sd[0][1] * d[1]) +
+                            (sh[1][0] * h[span] + sh[1][1] * h[span + 1]) +
+                            (sd[1][0] * d[span] + sd[1][1] * d[span + 1]);
+        *slope = scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + edges);
+    }
+    interior_coefficients(work, &w, 0, k);
+    const float edges = (eh[0][0] * h[0] + eh[0][1] * h[1]) + (ed[0][0] * d[0] + ed[0][1] * d[1]) +
+                        (eh[1][0] * h[span] + eh[1][1] * h[span + 1]) +
+                        (ed[1][0] * d[span] + ed[1][1] * d[span + 1]);
+    return scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + edges);
 }
 
 /* Far from a point's bearing, a node takes H_k and its slope from the Hermite cubic
@@ -669,10 +686,11 @@ static float objective_at(sy_perception_work_t *work, float psi_rad, int slope)
  * block ends, then the middle node (L = 4) and the quarter nodes (L = 2), each exact
  * where it is near the bearing. H_k is analytic with its complex singularities near the
  * bearing only (where the radial quadratic's roots enter [0, rho]), so the cubic's error
- * is about (L / angle)^4 / 16 of the local H: 0.4 % for L = 2 beyond 4 steps and 0.08 %
- * for L = 4 beyond 12 steps, the thresholds used. psi_d accuracy is unchanged at the
- * 0.5 deg target, Gamma stays within 3e-5 on the 1 deg test grid (README, Accuracy). */
-#define SY_FAR_STEPS_2 4  /* steps from the bearing beyond which L = 2 midpoints are used */
+ * is about (L / angle)^4 / 16 of the local H: at most 1.2 % for L = 2 beyond 3 steps and
+ * 0.16 % for L = 4 beyond 10 steps, the thresholds used, where H is already small next
+ * to its peak. psi_d accuracy is unchanged at the 0.5 deg target, Gamma stays within
+ * 3e-5 on the 1 deg test grid (README, Accuracy). */
+#define SY_FAR_STEPS_2 3  /* steps from the bearing beyond which L = 2 midpoints are used */
 #define SY_FAR_STEPS_4 10 /* the same for L = 4 */
 
 typedef struct {
@@ -758,8 +776,9 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     if (status == SY_OK) {
         status = check_sensor(sensor);
     }
+    int search_stride = 0, stride = 0;
     if (status == SY_OK) {
-        status = check_search(search);
+        status = check_search(search, &search_stride, &stride);
     }
     if (status != SY_OK) {
         return status;
@@ -767,8 +786,8 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     if (!work) {
         return SY_ERR_NULL;
     }
-    const int stride = table_stride(search->h_step_rad, SY_MIN_GRID, SY_MAX_GRID);
     const int m = SY_TRIG_TABLE_SIZE / stride;
+    work->search_stride = search_stride;
     float sin_kappa;
     work->grid_nodes = m;
     work->table_stride = stride;
@@ -777,7 +796,8 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     sy_sincos(sensor->kappa_rad, &work->cos_kappa, &sin_kappa);
     work->quality_scale = quality_scale(sensor->kappa_rad);
     work->quality = sensor->quality;
-    work->interior_span = -1; /* no interior sums kept */
+    work->interior_span[0] = work->interior_span[1] = -1; /* no interior sums kept */
+    work->interior_next = 0;
     memset(work->h, 0, (size_t)m * sizeof work->h[0]);
     memset(work->dh, 0, (size_t)m * sizeof work->dh[0]);
     for (int k = 0; k < pois->count; k++) {
@@ -833,50 +853,51 @@ typedef struct {
     int evaluations;
 } penalised_t;
 
-/* Eq. ObjectiveFunction5 (wrapped angle difference), and its slope. */
-static float gamma_bar(penalised_t *g, float psi)
+/* Eq. ObjectiveFunction5 (wrapped angle difference), and its slope in *slope. */
+static float gamma_bar(penalised_t *g, float psi, float *slope)
 {
     const float d = sy_wrap_pi(psi - g->psi_prev);
     g->evaluations++;
-    return objective_at(g->work, psi, 0) - g->penalty * d * d;
+    const float value = objective_at(g->work, psi, slope) - g->penalty * d * d;
+    *slope -= 2.0f * g->penalty * d;
+    return value;
 }
 
-static float gamma_bar_slope(penalised_t *g, float psi)
-{
-    const float d = sy_wrap_pi(psi - g->psi_prev);
-    g->evaluations++;
-    return objective_at(g->work, psi, 1) - 2.0f * g->penalty * d;
-}
-
-/* Root of the slope of Gamma-bar in [a, b] (slope(a) > 0 > slope(b)) by the Illinois
- * variant of regula falsi, on slopes alone. */
-static float refine(penalised_t *g, float a, float slope_a, float b, float slope_b)
+/* Root of the slope of Gamma-bar in [a, b] (slope(a) > 0 > slope(b), Gamma-bar(a) =
+ * value_a) by the Illinois variant of regula falsi; Gamma-bar there in *value. Once the
+ * step is below the tolerance the root is not evaluated: its value is the trapezoid
+ * rule from the last point evaluated (the root's slope is 0), off by about the third
+ * derivative times step^3 / 12, far below float32 rounding. */
+static float refine(penalised_t *g, float a, float value_a, float slope_a, float b, float slope_b,
+                    float *value)
 {
     const float tolerance = 5e-4f; /* rad: about 0.03 deg, far below the 0.5 deg target */
-    float x = a;
+    float x = a, value_x = value_a, slope_x = slope_a; /* the last point evaluated */
     int side = 0;
     for (int iteration = 0; iteration < 10; iteration++) {
         const float next = (slope_a * b - slope_b * a) / (slope_a - slope_b);
         if (fabsf(next - x) < tolerance) {
-            return next; /* converged: its slope is not needed */
+            *value = value_x + 0.5f * slope_x * (next - x);
+            return next;
         }
         x = next;
-        const float slope = gamma_bar_slope(g, x);
-        if (slope == 0.0f) {
+        value_x = gamma_bar(g, x, &slope_x);
+        if (slope_x == 0.0f) {
             break;
         }
-        if (slope > 0.0f) {
+        if (slope_x > 0.0f) {
             a = x;
-            slope_a = slope;
+            slope_a = slope_x;
             slope_b *= (side == 1) ? 0.5f : 1.0f; /* Illinois: unstick the far end */
             side = 1;
         } else {
             b = x;
-            slope_b = slope;
+            slope_b = slope_x;
             slope_a *= (side == -1) ? 0.5f : 1.0f;
             side = -1;
         }
     }
+    *value = value_x;
     return x;
 }
 
@@ -909,17 +930,18 @@ static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, in
     const float *grid = work->gamma_grid;
     int found = 0;
     float left = grid[steps - 1], centre = grid[0]; /* carried along: one load per point */
-    for (int i = 0; i < steps; i++) {
-        const float right = grid[i + 1];
+    const float *next = grid + 1, *end = grid + steps + 1;
+    do {
+        const float right = *next++;
         if (centre >= left && centre > right) {
             const float den = left - 2.0f * centre + right;
             const float shift = (den < 0.0f) ? 0.5f * (left - right) / den : 0.0f;
-            found =
-                insert_candidate(work, found, capacity, i, centre - 0.25f * (left - right) * shift);
+            found = insert_candidate(work, found, capacity, (int)(next - grid) - 2,
+                                     centre - 0.25f * (left - right) * shift);
         }
         left = centre;
         centre = right;
-    }
+    } while (next < end);
     if (found == 0) { /* flat everywhere: take the grid argmax */
         int best = 0;
         for (int i = 1; i < steps; i++) {
@@ -997,8 +1019,9 @@ sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
     sy_status_t status = check_scalar(psi_prev_rad, -SY_MAX_ABS_ANGLE_RAD, SY_MAX_ABS_ANGLE_RAD);
     if (status == SY_OK && pois && pois->count == 0) { /* Gamma is 0: stay */
         status = check_sensor(sensor);
+        int search_stride, h_stride;
         if (status == SY_OK) {
-            status = check_search(search);
+            status = check_search(search, &search_stride, &h_stride);
         }
         if (status == SY_OK) {
             float psi = sy_wrap_pi(psi_prev_rad);
@@ -1016,7 +1039,7 @@ sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
         return status;
     }
     penalised_t g = {work, search->penalty, sy_wrap_pi(psi_prev_rad), 0};
-    const int search_stride = table_stride(search->increment_rad, SY_MIN_SEARCH, SY_MAX_SEARCH);
+    const int search_stride = work->search_stride;
     const int steps = SY_TRIG_TABLE_SIZE / search_stride;
     const float step = SY_TWO_PI / (float)steps;
     const float gamma_max = search_grid(&g, search_stride, steps, work->gamma_grid);
@@ -1033,22 +1056,18 @@ sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
         }
         const int index = work->candidate_index[n];
         const float psi = -SY_PI + (float)index * step;
-        float x = psi;
-        float value = work->gamma_grid[index]; /* Gamma-bar there, from the grid */
-        const float slope = gamma_bar_slope(&g, psi);
+        float x = psi, slope, slope_end;
+        float value = gamma_bar(&g, psi, &slope);
         if (slope > 0.0f) {
-            const float slope_end = gamma_bar_slope(&g, psi + step);
+            gamma_bar(&g, psi + step, &slope_end);
             if (slope_end < 0.0f) {
-                x = refine(&g, psi, slope, psi + step, slope_end);
+                x = refine(&g, psi, value, slope, psi + step, slope_end, &value);
             }
         } else if (slope < 0.0f) {
-            const float slope_end = gamma_bar_slope(&g, psi - step);
+            const float value_end = gamma_bar(&g, psi - step, &slope_end);
             if (slope_end > 0.0f) {
-                x = refine(&g, psi - step, slope_end, psi, slope);
+                x = refine(&g, psi - step, value_end, slope_end, psi, slope, &value);
             }
-        }
-        if (x != psi) {
-            value = gamma_bar(&g, x);
         }
         if (value > value_best) {
             value_best = value;

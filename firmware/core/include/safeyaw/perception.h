@@ -55,6 +55,7 @@ typedef struct {
 typedef struct {
     int grid_nodes;                           /* M: samples of H on [-pi, pi) */
     int table_stride;                         /* grid step in 0.5 deg table entries */
+    int search_stride;                        /* search increment in table entries */
     float step_rad;                           /* 2 pi / M [rad] */
     float half_fov_rad;                       /* copied from the sensor [rad] */
     float cos_kappa;                          /* cos(kappa) */
@@ -66,8 +67,9 @@ typedef struct {
     float weight[SY_MAX_GRID + 2];            /* scratch: Gamma's weights on H ... */
     float weight_d[4];                        /* ... and on dH at a window's edge nodes */
     int weight_first, weight_count;           /* their first node and node count */
-    float interior_sums[3];                   /* scratch: sum H (cos, sin, 1) over nodes ... */
-    int interior_first, interior_span;        /* ... first .. first + span */
+    float interior_sums[2][3];                /* scratch: sum H (cos, sin, 1) over nodes ... */
+    int interior_first[2], interior_span[2];  /* ... first .. first + span (two kept) */
+    int interior_next;                        /* the entry replaced next */
     float gamma_grid[SY_MAX_SEARCH + 1];      /* Gamma-bar on the search grid, then node 0 again */
     int candidate_index[SY_MAX_CANDIDATES];   /* grid maxima to refine, best first */
     float candidate_value[SY_MAX_CANDIDATES]; /* their grid-parabola vertex values */
