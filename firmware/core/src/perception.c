@@ -426,7 +426,7 @@ SY_INLINE grid_point_t locate(const sy_perception_work_t *work, int quanta, floa
     const int shifted = quanta + 3 * SY_TRIG_TABLE_SIZE; /* >= 0 */
     const int node = shifted / stride;                   /* floor: shifted >= 0 */
     grid_point_t p;
-    p.u = ((float)(shifted - node * stride) + fraction) / (float)stride;
+    p.u = ((float)(shifted - node * stride) + fraction) * work->inv_table_stride;
     p.turns = node / work->grid_nodes - 3;
     p.cell = node - (p.turns + 3) * work->grid_nodes;
     return p;
@@ -791,6 +791,7 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     float sin_kappa;
     work->grid_nodes = m;
     work->table_stride = stride;
+    work->inv_table_stride = 1.0f / (float)stride;
     work->step_rad = SY_TWO_PI / (float)m;
     work->half_fov_rad = sensor->half_fov_rad;
     sy_sincos(sensor->kappa_rad, &work->cos_kappa, &sin_kappa);

@@ -56,6 +56,7 @@ typedef struct {
     int grid_nodes;                           /* M: samples of H on [-pi, pi) */
     int table_stride;                         /* grid step in 0.5 deg table entries */
     int search_stride;                        /* search increment in table entries */
+    float inv_table_stride;                   /* 1 / table_stride */
     float step_rad;                           /* 2 pi / M [rad] */
     float half_fov_rad;                       /* copied from the sensor [rad] */
     float cos_kappa;                          /* cos(kappa) */
