@@ -153,6 +153,30 @@ def test_desired_yaw_matches_reference_when_unambiguous():
     assert errors.max() <= 0.1
 
 
+def test_finer_search_grid_converges_to_the_same_maximisers():
+    """Self-consistency of the search paths: a 3 deg search on the default 9 deg H grid
+    puts two of every three grid points between H nodes (several weight sets per turn,
+    the bracket slopes each from their own window), yet refines to the same root of the
+    same interpolated Gamma-bar as the 9 deg search (one weight set) whenever both find
+    the same peak; where they differ, the finer grid's value is at least as good. On 400
+    flight configurations (both qualities)."""
+    rng = np.random.default_rng(2027)
+    fine = math.radians(3.0)
+    same = 0
+    for _ in range(400):
+        pois, sensor, search, psi_prev = flight_config(rng, max_points=12)
+        psi_9, value_9 = core.desired_yaw(pois, sensor, search, psi_prev)
+        finer = YawSearch(increment=fine, penalty=search.penalty, h_step=search.h_step)
+        psi_3, value_3 = core.desired_yaw(pois, sensor, finer, psi_prev)
+        if math.degrees(angle_error(psi_3, psi_9)) <= 0.01:
+            same += 1
+            assert value_3 == pytest.approx(value_9, rel=1e-5, abs=1e-30)
+        else:
+            assert value_3 >= value_9 - 1e-5 * abs(value_9), (psi_9, psi_3, value_9, value_3)
+    print(f"3 deg and 9 deg searches agree within 0.01 deg on {same} of 400")
+    assert same >= 360
+
+
 @pytest.mark.slow
 def test_search_optimality_against_dense_scan():
     """At the default search (9 deg increment, default H step) psi_d is within 0.5 deg of

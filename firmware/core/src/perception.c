@@ -451,7 +451,9 @@ SY_INLINE grid_point_t locate_angle(const sy_perception_work_t *work, float thet
  * partial cells. That is linear in the node data, so Gamma is a dot product of fixed
  * weights with H on nodes A .. B+1 and with D on A, A+1, B, B+1. The weights depend on
  * theta_n - psi only: the grid search builds them once per repeat of the edge
- * fractions. At a single psi (the refinement, sy_objective_eval) the trapezoid part is
+ * fractions, and the slopes at a candidate grid point and its neighbours (the
+ * refinement's brackets) take one set of slope weights. At any other psi (the
+ * refinement's trials, sy_objective_eval) the trapezoid part is
  * instead k . sum_{n=A..B} H_n (cos theta_n, sin theta_n, 1), since its weights are
  * linear in the node's cos and sin; those sums are kept for the next psi on the same
  * nodes. The sums run over the window alone, so the rounding scales with the window,
@@ -459,7 +461,7 @@ SY_INLINE grid_point_t locate_angle(const sy_perception_work_t *work, float thet
  *
  * dGamma/dpsi is the same form with (a_n, b_n) -> (da_n/dpsi, db_n/dpsi) =
  * (-b_n / h, h (a_n + cos kappa)) (binary: 0, 0) plus the edges' motion,
- * (l(v) . (g_B ..) - l(u) . (g_A ..)) / h. */
+ * (w'(v) . (g_B ..) - w'(u) . (g_A ..)) / h. */
 typedef struct {
     float cos_psi, sin_psi;
     grid_point_t lo, hi; /* the window edges */
@@ -493,9 +495,11 @@ SY_INLINE void interior_coefficients(const sy_perception_work_t *work, const win
  * w'(u) = (1 + u^2 (2u - 3), u (1 - u)^2, u^2 (3 - 2u), u^2 (u - 1)). Hermite, unlike a
  * cubic through four values, matches H's analytic slope: about 10x smaller error at the
  * same step, so H needs half the samples. */
-static void edge_weights(const sy_perception_work_t *work, const window_t *win, grid_point_t p,
-                         float sign, float eh[2], float ed[2], float *slope_h, float *slope_d)
+static void edge_weights(const sy_perception_work_t *work, const window_t *win,
+                         const grid_point_t *edge, float sign, float eh[2], float ed[2],
+                         float *slope_h, float *slope_d)
 {
+    const grid_point_t p = *edge;
     const float step = work->step_rad;
     const float u = p.u, u2 = u * u, u3 = u2 * u;
     /* weights on (g_C, G_C, g_C+1, G_C+1) */
@@ -539,15 +543,21 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win, 
     slope_d[1] = (l3 * a1 + c3 * da1) * step;
 }
 
-/* The weights of Gamma for window `win`, into work->weight (nodes first .. first +
- * count - 1) and work->weight_d (D at the first two and the last two of them). */
-static void window_weights(sy_perception_work_t *work, const window_t *win)
+/* The weights of Gamma (slope = 0) or of dGamma/dpsi (slope = 1) for window `win`, into
+ * work->weight (nodes first .. first + count - 1) and work->weight_d (D at the first two
+ * and the last two of them). */
+static void window_weights(sy_perception_work_t *work, const window_t *win, int slope)
 {
     const int span = window_span(work, win);
-    float k[3], eh_lo[2], eh_hi[2];
-    interior_coefficients(work, win, 0, k);
-    edge_weights(work, win, win->lo, -1.0f, eh_lo, work->weight_d, 0, 0);
-    edge_weights(work, win, win->hi, 1.0f, eh_hi, work->weight_d + 2, 0, 0);
+    float k[3], eh_lo[2], eh_hi[2], value_d[4];
+    interior_coefficients(work, win, slope, k);
+    if (slope) {
+        edge_weights(work, win, &win->lo, -1.0f, eh_lo, value_d, eh_lo, work->weight_d);
+        edge_weights(work, win, &win->hi, 1.0f, eh_hi, value_d + 2, eh_hi, work->weight_d + 2);
+    } else {
+        edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, 0, 0);
+        edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, 0, 0);
+    }
     float *wh = work->weight;
     work->weight_first = win->lo.cell;
     work->weight_count = span + 2;
@@ -570,7 +580,7 @@ static void window_weights(sy_perception_work_t *work, const window_t *win)
 /* sum H_n (cos theta_n, sin theta_n, 1) over nodes first .. first + span. The last two
  * node ranges are kept in the workspace: a refinement brackets a maximum between two
  * grid points, whose windows differ by a node, and its trials fall on one of them. */
-static const float *interior_sums(sy_perception_work_t *work, int first, int span)
+static SY_NOINLINE const float *interior_sums(sy_perception_work_t *work, int first, int span)
 {
     for (int e = 0; e < 2; e++) {
         if (first == work->interior_first[e] && span == work->interior_span[e]) {
@@ -659,26 +669,27 @@ static float objective_at(sy_perception_work_t *work, float psi_rad, float *slop
 {
     const window_t w = window_around(work, psi_rad);
     const int span = window_span(work, &w);
-    float eh[2][2], ed[2][2], sh[2][2], sd[2][2]; /* [low, high edge][node] */
-    edge_weights(work, &w, w.lo, -1.0f, eh[0], ed[0], slope ? sh[0] : 0, sd[0]);
-    edge_weights(work, &w, w.hi, 1.0f, eh[1], ed[1], slope ? sh[1] : 0, sd[1]);
-    const float *sums = interior_sums(work, w.lo.cell, span);
     const float *h = work->h + w.lo.cell, *d = work->dh + w.lo.cell;
+    float value_edges = 0.0f, slope_edges = 0.0f;
+    for (int e = 0; e < 2; e++) { /* the low edge's nodes A, A + 1, the high one's B, B + 1 */
+        const int at = e ? span : 0;
+        float eh[2], ed[2], sh[2], sd[2];
+        edge_weights(work, &w, e ? &w.hi : &w.lo, e ? 1.0f : -1.0f, eh, ed, slope ? sh : 0, sd);
+        value_edges += (eh[0] * h[at] + eh[1] * h[at + 1]) + (ed[0] * d[at] + ed[1] * d[at + 1]);
+        if (slope) {
+            slope_edges +=
+                (sh[0] * h[at] + sh[1] * h[at + 1]) + (sd[0] * d[at] + sd[1] * d[at + 1]);
+        }
+    }
+    const float *sums = interior_sums(work, w.lo.cell, span);
     const float scale = quality_scale_of(work) * work->step_rad;
     float k[3];
     if (slope) {
         interior_coefficients(work, &w, 1, k);
-        const float edges = (sh[0][0] * h[0] + sh[0][1] * h[1]) +
-                            (sd[0][0] * d[0] + sd[0][1] * d[1]) +
-                            (sh[1][0] * h[span] + sh[1][1] * h[span + 1]) +
-                            (sd[1][0] * d[span] + sd[1][1] * d[span + 1]);
-        *slope = scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + edges);
+        *slope = scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + slope_edges);
     }
     interior_coefficients(work, &w, 0, k);
-    const float edges = (eh[0][0] * h[0] + eh[0][1] * h[1]) + (ed[0][0] * d[0] + ed[0][1] * d[1]) +
-                        (eh[1][0] * h[span] + eh[1][1] * h[span + 1]) +
-                        (ed[1][0] * d[span] + ed[1][1] * d[span + 1]);
-    return scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + edges);
+    return scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + value_edges);
 }
 
 /* Far from a point's bearing, a node takes H_k and its slope from the Hermite cubic
@@ -865,21 +876,27 @@ static float gamma_bar(penalised_t *g, float psi, float *slope)
 }
 
 /* Root of the slope of Gamma-bar in [a, b] (slope(a) > 0 > slope(b), Gamma-bar(a) =
- * value_a) by the Illinois variant of regula falsi; Gamma-bar there in *value. Once the
+ * value_a) by the Illinois variant of regula falsi, with Gamma-bar there. Once the
  * step is below the tolerance the root is not evaluated: its value is the trapezoid
  * rule from the last point evaluated (the root's slope is 0), off by about the third
  * derivative times step^3 / 12, far below float32 rounding. */
-static float refine(penalised_t *g, float a, float value_a, float slope_a, float b, float slope_b,
-                    float *value)
+typedef struct {
+    float psi, value; /* a maximiser of Gamma-bar and Gamma-bar there */
+} maximum_t;
+
+static SY_NOINLINE maximum_t refine(penalised_t *g, float a, float value_a, float slope_a, float b,
+                                    float slope_b)
 {
+    maximum_t found;
     const float tolerance = 5e-4f; /* rad: about 0.03 deg, far below the 0.5 deg target */
     float x = a, value_x = value_a, slope_x = slope_a; /* the last point evaluated */
     int side = 0;
     for (int iteration = 0; iteration < 10; iteration++) {
         const float next = (slope_a * b - slope_b * a) / (slope_a - slope_b);
         if (fabsf(next - x) < tolerance) {
-            *value = value_x + 0.5f * slope_x * (next - x);
-            return next;
+            found.psi = next;
+            found.value = value_x + 0.5f * slope_x * (next - x);
+            return found;
         }
         x = next;
         value_x = gamma_bar(g, x, &slope_x);
@@ -898,8 +915,9 @@ static float refine(penalised_t *g, float a, float value_a, float slope_a, float
             side = -1;
         }
     }
-    *value = value_x;
-    return x;
+    found.psi = x;
+    found.value = value_x;
+    return found;
 }
 
 /* Keep the best max_candidates grid local maxima in the workspace, best first. */
@@ -955,6 +973,24 @@ static SY_NOINLINE int find_candidates(sy_perception_work_t *work, int steps, in
     return found;
 }
 
+/* The window around the table angle psi = -pi + quanta table steps: its edges on
+ * table quanta too, so their fractions are exact. */
+static window_t grid_window(const sy_perception_work_t *work, int quanta)
+{
+    const float sigma_quanta = work->half_fov_rad * (1.0f / TABLE_STEP_RAD);
+    const float sigma_whole = sy_floor(sigma_quanta);
+    const int sigma_int = (int)sigma_whole;
+    const float sigma_frac = sigma_quanta - sigma_whole;
+    const int index = (quanta + SY_TRIG_TABLE_SIZE / 2) % SY_TRIG_TABLE_SIZE;
+    window_t win;
+    win.cos_psi = sy_trig_table[index][0];
+    win.sin_psi = sy_trig_table[index][1];
+    win.lo = (sigma_frac > 0.0f) ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
+                                 : locate(work, quanta - sigma_int, 0.0f);
+    win.hi = locate(work, quanta + sigma_int, sigma_frac);
+    return win;
+}
+
 /* Gamma-bar on the search grid; returns the largest Gamma (without penalty). Points r,
  * r + period, ... share their edges' fractions and offsets from psi, hence the window
  * weights: each repeat builds them once, and each point is then a dot product. */
@@ -970,23 +1006,12 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     }
     const int period = work->table_stride / divisor;                 /* points per repeat */
     const int advance = period * search_stride / work->table_stride; /* cells per repeat */
-    const float sigma_quanta = work->half_fov_rad * (1.0f / TABLE_STEP_RAD);
-    const float sigma_whole = sy_floor(sigma_quanta);
-    const int sigma_int = (int)sigma_whole;
-    const float sigma_frac = sigma_quanta - sigma_whole;
     const float scale = quality_scale_of(work) * work->step_rad;
     const float step = SY_TWO_PI / (float)steps;
     float gamma_max = -INFINITY;
     for (int r = 0; r < period && r < steps; r++) {
-        const int quanta = r * search_stride; /* psi_r = -pi + quanta * 0.5 deg */
-        const int index = (quanta + SY_TRIG_TABLE_SIZE / 2) % SY_TRIG_TABLE_SIZE;
-        window_t win;
-        win.cos_psi = sy_trig_table[index][0];
-        win.sin_psi = sy_trig_table[index][1];
-        win.lo = (sigma_frac > 0.0f) ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
-                                     : locate(work, quanta - sigma_int, 0.0f);
-        win.hi = locate(work, quanta + sigma_int, sigma_frac);
-        window_weights(work, &win);
+        const window_t win = grid_window(work, r * search_stride);
+        window_weights(work, &win, 0);
         int first = work->weight_first;
         for (int i = r; i < steps; i += 4 * period) { /* points i, i + period, ... */
             float sums[4];
@@ -1010,9 +1035,83 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     return gamma_max;
 }
 
-sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
-                           const sy_search_t *search, float psi_prev_rad,
-                           sy_perception_work_t *work, sy_yaw_result_t *result)
+/* dGamma-bar/dpsi at grid points index - 1, index, index + 1, from the
+ * slope weights of their windows: one set and one pass for all three when grid points
+ * share their edge fractions (the search step a whole number of H steps). */
+typedef struct {
+    float slope[3]; /* dGamma-bar/dpsi at grid points index - 1, index, index + 1 */
+} grid_slopes_t;
+
+static SY_NOINLINE grid_slopes_t grid_slopes(penalised_t *g, int index, int steps,
+                                             int search_stride)
+{
+    grid_slopes_t out;
+    sy_perception_work_t *work = g->work;
+    const int stride = work->table_stride;
+    const int cells = (search_stride % stride == 0) ? search_stride / stride : 0;
+    const float scale = quality_scale_of(work) * work->step_rad;
+    float sums[4];
+    for (int n = 0; n < 3; n++) {
+        const int j = (index + n + steps - 1) % steps;
+        if (n == 0 || cells == 0) {
+            const window_t win = grid_window(work, j * search_stride);
+            window_weights(work, &win, 1);
+            window_dot4(work, work->weight_first, cells, sums);
+            g->evaluations++;
+        }
+        const float d = sy_wrap_pi(-SY_PI + (float)j * (SY_TWO_PI / (float)steps) - g->psi_prev);
+        out.slope[n] = scale * sums[(cells != 0) ? n : 0] - 2.0f * g->penalty * d;
+    }
+    return out;
+}
+
+/* The search on a prepared workspace. Out of line, so its frame is not on the stack
+ * while H is sampled. */
+static SY_NOINLINE void search_yaw(sy_perception_work_t *work, const sy_search_t *search,
+                                   float psi_prev_rad, sy_yaw_result_t *result)
+{
+    penalised_t g = {work, search->penalty, sy_wrap_pi(psi_prev_rad), 0};
+    const int search_stride = work->search_stride;
+    const int steps = SY_TRIG_TABLE_SIZE / search_stride;
+    const float step = SY_TWO_PI / (float)steps;
+    const float gamma_max = search_grid(&g, search_stride, steps, work->gamma_grid);
+
+    const int found = find_candidates(work, steps, search->max_candidates);
+
+    /* Each maximum lies within one grid step of its grid point: bracket it by the
+     * sign of the slope there and refine on the slope. */
+    float psi_best = 0.0f;
+    float value_best = -INFINITY;
+    for (int n = 0; n < found; n++) {
+        if (work->candidate_value[n] < value_best - SY_CANDIDATE_MARGIN * fabsf(value_best)) {
+            continue; /* cannot win: its grid parabola peaks far below the best */
+        }
+        const int index = work->candidate_index[n];
+        const float psi = -SY_PI + (float)index * step;
+        maximum_t top = {psi, work->gamma_grid[index]};
+        const grid_slopes_t slopes = grid_slopes(&g, index, steps, search_stride);
+        if (slopes.slope[1] > 0.0f && slopes.slope[2] < 0.0f) {
+            top = refine(&g, psi, top.value, slopes.slope[1], psi + step, slopes.slope[2]);
+        } else if (slopes.slope[1] < 0.0f && slopes.slope[0] > 0.0f) {
+            const float value_before = work->gamma_grid[(index + steps - 1) % steps];
+            top = refine(&g, psi - step, value_before, slopes.slope[0], psi, slopes.slope[1]);
+        }
+        if (top.value > value_best) {
+            value_best = top.value;
+            psi_best = top.psi;
+        }
+    }
+    psi_best = sy_wrap_pi(psi_best);
+    result->psi_d_rad = (psi_best <= -SY_PI) ? SY_PI : psi_best;
+    result->gamma_bar = value_best;
+    result->gamma_max = gamma_max;
+    result->evaluations = g.evaluations;
+}
+
+/* sy_desired_yaw, inline in sy_perception_step too: one frame fewer on the deepest chain. */
+SY_INLINE sy_status_t desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
+                                  const sy_search_t *search, float psi_prev_rad,
+                                  sy_perception_work_t *work, sy_yaw_result_t *result)
 {
     if (!result) {
         return SY_ERR_NULL;
@@ -1036,51 +1135,17 @@ sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
     if (status == SY_OK) {
         status = sy_objective_prepare(pois, sensor, search, work);
     }
-    if (status != SY_OK) {
-        return status;
+    if (status == SY_OK) {
+        search_yaw(work, search, psi_prev_rad, result);
     }
-    penalised_t g = {work, search->penalty, sy_wrap_pi(psi_prev_rad), 0};
-    const int search_stride = work->search_stride;
-    const int steps = SY_TRIG_TABLE_SIZE / search_stride;
-    const float step = SY_TWO_PI / (float)steps;
-    const float gamma_max = search_grid(&g, search_stride, steps, work->gamma_grid);
+    return status;
+}
 
-    const int found = find_candidates(work, steps, search->max_candidates);
-
-    /* Each maximum lies within one grid step of its grid point: bracket it by the
-     * sign of the slope there and refine on the slope. */
-    float psi_best = 0.0f;
-    float value_best = -INFINITY;
-    for (int n = 0; n < found; n++) {
-        if (work->candidate_value[n] < value_best - SY_CANDIDATE_MARGIN * fabsf(value_best)) {
-            continue; /* cannot win: its grid parabola peaks far below the best */
-        }
-        const int index = work->candidate_index[n];
-        const float psi = -SY_PI + (float)index * step;
-        float x = psi, slope, slope_end;
-        float value = gamma_bar(&g, psi, &slope);
-        if (slope > 0.0f) {
-            gamma_bar(&g, psi + step, &slope_end);
-            if (slope_end < 0.0f) {
-                x = refine(&g, psi, value, slope, psi + step, slope_end, &value);
-            }
-        } else if (slope < 0.0f) {
-            const float value_end = gamma_bar(&g, psi - step, &slope_end);
-            if (slope_end > 0.0f) {
-                x = refine(&g, psi - step, value_end, slope_end, psi, slope, &value);
-            }
-        }
-        if (value > value_best) {
-            value_best = value;
-            psi_best = x;
-        }
-    }
-    psi_best = sy_wrap_pi(psi_best);
-    result->psi_d_rad = (psi_best <= -SY_PI) ? SY_PI : psi_best;
-    result->gamma_bar = value_best;
-    result->gamma_max = gamma_max;
-    result->evaluations = g.evaluations;
-    return SY_OK;
+sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
+                           const sy_search_t *search, float psi_prev_rad,
+                           sy_perception_work_t *work, sy_yaw_result_t *result)
+{
+    return desired_yaw(pois, sensor, search, psi_prev_rad, work, result);
 }
 
 sy_status_t sy_perception_step(const sy_perception_params_t *params,
@@ -1111,7 +1176,7 @@ sy_status_t sy_perception_step(const sy_perception_params_t *params,
         return confidences;
     }
     const sy_status_t search =
-        sy_desired_yaw(pois, &params->sensor, &params->search, psi_prev_rad, work, result);
+        desired_yaw(pois, &params->sensor, &params->search, psi_prev_rad, work, result);
     if (search != SY_OK) {
         return search;
     }
