@@ -549,11 +549,12 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win,
 static void window_weights(sy_perception_work_t *work, const window_t *win, int slope)
 {
     const int span = window_span(work, win);
-    float k[3], eh_lo[2], eh_hi[2], value_d[4];
+    float k[3], eh_lo[2], eh_hi[2];
     interior_coefficients(work, win, slope, k);
-    if (slope) {
-        edge_weights(work, win, &win->lo, -1.0f, eh_lo, value_d, eh_lo, work->weight_d);
-        edge_weights(work, win, &win->hi, 1.0f, eh_hi, value_d + 2, eh_hi, work->weight_d + 2);
+    if (slope) { /* the slope weights overwrite the value weights edge_weights writes first */
+        edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, eh_lo, work->weight_d);
+        edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, eh_hi,
+                     work->weight_d + 2);
     } else {
         edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, 0, 0);
         edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, 0, 0);
@@ -1035,32 +1036,50 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     return gamma_max;
 }
 
-/* dGamma-bar/dpsi at grid points index - 1, index, index + 1, from the
- * slope weights of their windows: one set and one pass for all three when grid points
- * share their edge fractions (the search step a whole number of H steps). */
 typedef struct {
     float slope[3]; /* dGamma-bar/dpsi at grid points index - 1, index, index + 1 */
 } grid_slopes_t;
 
+/* Gamma's slopes at grid points index - 1, index, index + 1 when grid points share
+ * their edge fractions (the search step a whole number of H steps): one set of slope
+ * weights and one four-window pass. */
+static SY_NOINLINE grid_slopes_t shared_grid_slopes(sy_perception_work_t *work, int index,
+                                                    int steps, int search_stride)
+{
+    const window_t win = grid_window(work, ((index + steps - 1) % steps) * search_stride);
+    window_weights(work, &win, 1);
+    float sums[4];
+    window_dot4(work, work->weight_first, search_stride / work->table_stride, sums);
+    const float scale = quality_scale_of(work) * work->step_rad;
+    const grid_slopes_t out = {{scale * sums[0], scale * sums[1], scale * sums[2]}};
+    return out;
+}
+
+/* The slopes of Gamma-bar that bracket the maximum near grid point `index`: at index,
+ * and at the neighbour on the side that slope points to (the other is 0). Shared edge
+ * fractions give all three at once; otherwise each is a general evaluation. */
 static SY_NOINLINE grid_slopes_t grid_slopes(penalised_t *g, int index, int steps,
                                              int search_stride)
 {
-    grid_slopes_t out;
     sy_perception_work_t *work = g->work;
-    const int stride = work->table_stride;
-    const int cells = (search_stride % stride == 0) ? search_stride / stride : 0;
-    const float scale = quality_scale_of(work) * work->step_rad;
-    float sums[4];
-    for (int n = 0; n < 3; n++) {
-        const int j = (index + n + steps - 1) % steps;
-        if (n == 0 || cells == 0) {
-            const window_t win = grid_window(work, j * search_stride);
-            window_weights(work, &win, 1);
-            window_dot4(work, work->weight_first, cells, sums);
+    const int shared = search_stride % work->table_stride == 0;
+    grid_slopes_t out = {{0.0f, 0.0f, 0.0f}};
+    if (shared) {
+        out = shared_grid_slopes(work, index, steps, search_stride);
+        g->evaluations++;
+    }
+    const float step = SY_TWO_PI / (float)steps;
+    for (int n = 1; n >= 0 && n <= 2;) { /* index, then the side its slope points to */
+        const float psi = -SY_PI + (float)((index + n + steps - 1) % steps) * step;
+        if (!shared) {
+            objective_at(work, psi, &out.slope[n]);
             g->evaluations++;
         }
-        const float d = sy_wrap_pi(-SY_PI + (float)j * (SY_TWO_PI / (float)steps) - g->psi_prev);
-        out.slope[n] = scale * sums[(cells != 0) ? n : 0] - 2.0f * g->penalty * d;
+        out.slope[n] -= 2.0f * g->penalty * sy_wrap_pi(psi - g->psi_prev);
+        if (n != 1 || out.slope[1] == 0.0f) {
+            break;
+        }
+        n = (out.slope[1] > 0.0f) ? 2 : 0;
     }
     return out;
 }
