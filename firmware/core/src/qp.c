@@ -156,7 +156,7 @@ QP_INLINE float qp_clamp(float x, float lo, float hi)
 /* Fixed row j (0 CLF, 1-3 upper box, 4-6 lower box, 7 delta) of the LDP from
  * g . x <= gb: m = (g .* xs)/s, d = (gb - g . x0)/s with s = |g .* xs|;
  * s = 0 marks the row unused (g = 0). */
-static void qp_set_fix(sy_qp_work_t *w, int n, int j, const float *g, float gb)
+static void qp_set_fix(sy_qp_work_t *w, int j, const float *g, float gb)
 {
     /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
     float v[4];
@@ -169,7 +169,7 @@ static void qp_set_fix(sy_qp_work_t *w, int n, int j, const float *g, float gb)
     }
     if (!(ss > 0.0f)) {
         w->sfix[j] = 0.0f;
-        w->d[n + j] = 0.0f;
+        w->dfix[j] = 0.0f;
         for (k = 0; k < 4; k++) {
             w->mfix[j][k] = 0.0f;
         }
@@ -180,14 +180,13 @@ static void qp_set_fix(sy_qp_work_t *w, int n, int j, const float *g, float gb)
     for (k = 0; k < 4; k++) {
         w->mfix[j][k] = v[k] * inv;
     }
-    w->d[n + j] = (gb - qp_dot4(g, w->x0)) * inv;
+    w->dfix[j] = (gb - qp_dot4(g, w->x0)) * inv;
 }
 
 /* The fixed rows of a phase: the CLF row and delta >= 0 (only with clf), the box. */
 static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
 {
     static const float zero[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    const int n = p->n_cbf;
     int j, k;
     if (clf) {
         float g[4];
@@ -195,9 +194,9 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
         g[1] = p->a_clf[1];
         g[2] = p->a_clf[2];
         g[3] = -1.0f;
-        qp_set_fix(w, n, ROW_CLF(0), g, p->b_clf);
+        qp_set_fix(w, ROW_CLF(0), g, p->b_clf);
     } else {
-        qp_set_fix(w, n, ROW_CLF(0), zero, 0.0f);
+        qp_set_fix(w, ROW_CLF(0), zero, 0.0f);
     }
     /* Unit rows +-e_j: m = +-e_j, s = xs_j, d = (+-bound -+ x0_j) / xs_j. */
     for (j = 0; j < 3; j++) {
@@ -211,8 +210,8 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
         w->mfix[lo][j] = -1.0f;
         w->sfix[up] = w->xs[j];
         w->sfix[lo] = w->xs[j];
-        w->d[n + up] = (p->mu_max[j] - w->x0[j]) * inv;
-        w->d[n + lo] = (w->x0[j] - p->mu_min[j]) * inv;
+        w->dfix[up] = (p->mu_max[j] - w->x0[j]) * inv;
+        w->dfix[lo] = (w->x0[j] - p->mu_min[j]) * inv;
     }
     /* delta >= 0: m = -e_4, s = xs_4, d = x0_4 / xs_4 = 0. */
     for (k = 0; k < 4; k++) {
@@ -220,11 +219,13 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
     }
     w->mfix[ROW_DELTA(0)][3] = clf ? -1.0f : 0.0f;
     w->sfix[ROW_DELTA(0)] = clf ? w->xs[3] : 0.0f;
-    w->d[n + ROW_DELTA(0)] = 0.0f;
+    w->dfix[ROW_DELTA(0)] = 0.0f;
 }
 
-/* The original problem with every non-null CBF row relaxed by |A_k| relax. */
-static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax)
+/* The original problem with every non-null CBF row relaxed by |A_k| relax:
+ * rho_k = |A_k|/|A_k .* xs|, computed once (first = 1) and only for unequal
+ * weights (equal weights: rho_k = sqrt(h_0) for every row). */
+static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax, int first)
 {
     const float sh0 = sqrtf(p->h_diag[0]);
     const int iso = p->h_diag[1] == p->h_diag[0] && p->h_diag[2] == p->h_diag[0];
@@ -237,49 +238,39 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
     w->x0[3] = 0.0f;
     w->sh[3] = sqrtf(p->xi);
     w->xs[3] = 1.0f / w->sh[3];
-    w->m3 = 0.0f;
-    for (k = 0; k < p->n_cbf; k++) {
-        float rs;
-        if (!(w->norm[k] > 0.0f)) {
-            w->rs[k] = 0.0f;
-            w->d[k] = FLT_MAX;
-            continue;
+    w->g4 = 0.0f;
+    w->beta = relax;
+    w->rho0 = iso ? sh0 : 0.0f;
+    for (k = 0; first && !iso && k < p->n_cbf; k++) {
+        const float *a = p->a_cbf[k];
+        const float v0 = a[0] * w->xs[0], v1 = a[1] * w->xs[1], v2 = a[2] * w->xs[2];
+        if (w->inv[k] > 0.0f) {
+            w->rho[k] = 1.0f / (sqrtf(v0 * v0 + v1 * v1 + v2 * v2) * w->inv[k]);
         }
-        if (iso) { /* |A_k .* xs| = |A_k| / sqrt(h_0): no second square root */
-            rs = sh0 / w->norm[k];
-        } else {
-            const float *a = p->a_cbf[k];
-            const float v0 = a[0] * w->xs[0], v1 = a[1] * w->xs[1], v2 = a[2] * w->xs[2];
-            rs = 1.0f / sqrtf(v0 * v0 + v1 * v1 + v2 * v2);
-        }
-        w->rs[k] = rs;
-        w->d[k] = (w->slack[k] + w->norm[k] * relax) * rs;
     }
     qp_set_fixed(w, p, 1);
 }
 
 /* Phase 1: min 1/2 |mu - mu_d|^2 + 1/2 (t + lift)^2 s.t. A_k mu - |A_k| t <= b_k
- * (n_k mu - t <= c_k), box. */
+ * (n_k mu - t <= c_k), box: rho_k = |(n_k, -1)|^-1 = sqrt(1/2). */
 static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lift)
 {
-    const float half = sqrtf(0.5f); /* |(n_k, -1)| = sqrt(2) */
-    int k, j;
+    int j;
     for (j = 0; j < 4; j++) {
         w->x0[j] = j < 3 ? p->mu_d[j] : -lift;
         w->xs[j] = 1.0f;
         w->sh[j] = 1.0f;
     }
-    w->m3 = -half;
-    for (k = 0; k < p->n_cbf; k++) {
-        if (!(w->norm[k] > 0.0f)) {
-            w->rs[k] = 0.0f;
-            w->d[k] = FLT_MAX;
-            continue;
-        }
-        w->rs[k] = half / w->norm[k];
-        w->d[k] = w->slack[k] * w->rs[k] - half * lift;
-    }
+    w->g4 = -1.0f;
+    w->beta = -lift;
+    w->rho0 = sqrtf(0.5f);
     qp_set_fixed(w, p, 0);
+}
+
+/* Scale rho_k of CBF row i in the current phase. */
+QP_INLINE float qp_rho(const sy_qp_work_t *w, int i)
+{
+    return w->rho0 > 0.0f ? w->rho0 : w->rho[i];
 }
 
 /* Unit LDP row i of the current phase. */
@@ -288,10 +279,12 @@ static void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float
     int j;
     if (i < p->n_cbf) {
         const float *a = p->a_cbf[i];
+        const float r = qp_rho(w, i);
+        const float rs = r * w->inv[i];
         for (j = 0; j < 3; j++) {
-            m[j] = a[j] * w->xs[j] * w->rs[i];
+            m[j] = a[j] * w->xs[j] * rs;
         }
-        m[3] = w->m3;
+        m[3] = w->g4 * r;
     } else {
         for (j = 0; j < 4; j++) {
             m[j] = w->mfix[i - p->n_cbf][j];
@@ -299,10 +292,16 @@ static void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float
     }
 }
 
+/* LDP right-hand side of row i of the current phase. */
+static float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
+{
+    return i < p->n_cbf ? qp_rho(w, i) * (w->c[i] + w->beta) : w->dfix[i - p->n_cbf];
+}
+
 /* 1 if row i exists in the current phase. */
 static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 {
-    return i < p->n_cbf ? w->rs[i] > 0.0f : w->sfix[i - p->n_cbf] > 0.0f;
+    return i < p->n_cbf ? w->inv[i] > 0.0f : w->sfix[i - p->n_cbf] > 0.0f;
 }
 
 /* Orthogonalise v_in against q[0..n-1] twice: v = residual, rc = Q^T v_in.
@@ -347,8 +346,8 @@ static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, f
 }
 
 /* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
-static void qp_push(sy_qp_work_t *w, int row, const float *m, const float *v, const float *rc,
-                    float rho, float lam)
+static void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const float *v,
+                    const float *rc, float rho, float lam)
 {
     const int n = w->n_act;
     int j;
@@ -356,6 +355,7 @@ static void qp_push(sy_qp_work_t *w, int row, const float *m, const float *v, co
     for (j = 0; j < 4; j++) {
         w->am[n][j] = m[j];
     }
+    w->dw[n] = dr;
     w->act[n] = row;
     w->lam[n] = lam;
     w->n_act = n + 1;
@@ -369,6 +369,7 @@ static void qp_remove(sy_qp_work_t *w, int pos)
     for (k = pos; k + 1 < w->n_act; k++) {
         w->act[k] = w->act[k + 1];
         w->lam[k] = w->lam[k + 1];
+        w->dw[k] = w->dw[k + 1];
         for (j = 0; j < 4; j++) {
             w->am[k][j] = w->am[k + 1][j];
         }
@@ -379,17 +380,6 @@ static void qp_remove(sy_qp_work_t *w, int pos)
         float rho = qp_orth(w, k, w->am[k], v, rc);
         qp_qr_put(w, k, v, rc, rho);
     }
-}
-
-static int qp_in_set(const sy_qp_work_t *w, int row)
-{
-    int k;
-    for (k = 0; k < w->n_act; k++) {
-        if (w->act[k] == row) {
-            return 1;
-        }
-    }
-    return 0;
 }
 
 /* Warm start: the rows of w->act that exist in the current phase and are
@@ -412,7 +402,7 @@ static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
         qp_row(w, p, rows[k], m);
         rho = qp_orth(w, w->n_act, m, v, rc);
         if (rho > SY_QP_TOL_DEP) {
-            qp_push(w, rows[k], m, v, rc, rho, 0.0f);
+            qp_push(w, rows[k], m, qp_rhs(w, p, rows[k]), v, rc, rho, 0.0f);
         }
     }
 }
@@ -420,12 +410,11 @@ static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
 /* Row `row` with violation viol becomes the candidate if it is the worst so
  * far and beyond the rounding level of m . u - d, taken from the componentwise
  * size mag (so tiny-weight coordinates are not drowned by heavy ones), and
- * neither in the working set nor set aside. */
-QP_INLINE void qp_pick(const sy_qp_work_t *w, int row, float viol, float mag,
-                       unsigned long long skip, float *worst, int *add)
+ * neither in the working set nor set aside (bit row of excl). */
+QP_INLINE void qp_pick(int row, float viol, float mag, unsigned long long excl, float *worst,
+                       int *add)
 {
-    if (viol > *worst && viol > SY_QP_TOL_REL * mag + SY_QP_TOL_ABS && !((skip >> row) & 1ULL) &&
-        !qp_in_set(w, row)) {
+    if (viol > *worst && viol > SY_QP_TOL_REL * mag + SY_QP_TOL_ABS && !((excl >> row) & 1ULL)) {
         *worst = viol;
         *add = row;
     }
@@ -433,55 +422,63 @@ QP_INLINE void qp_pick(const sy_qp_work_t *w, int row, float viol, float mag,
 
 /* The most violated row at w->u beyond its componentwise rounding level, not
  * in the working set and not set aside; -1 if none. *worst = its violation.
- * Screening: a unit CBF row m_k = (n, m3) with |n| = (1 - m3^2)^1/2 has
- * m_k . u - d_k <= |n| |u_mu| + m3 u_4 - d_k, so rows with d_k above that
- * bound (plus a rounding margin well below the violation threshold, which is
- * >= 8 eps (|m3 u_4| + |d_k|)) are skipped unevaluated. */
+ * CBF row k: m_k . u - d_k = rho_k e_k, e_k = (A_k . z) inv_k + s4 - c_k - beta
+ * with z = xs .* u_mu, s4 = g4 u_4. Screening: (A_k . z) inv_k <= |z|, so rows
+ * with c_k above that bound (plus a rounding margin well below the violation
+ * threshold, which is >= 8 eps rho_k (|s4| + |c_k + beta|)) are skipped
+ * unevaluated. */
 static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
                             unsigned long long skip, float *worst_out)
 {
     const int n = p->n_cbf;
     const float *u = w->u;
     const float z0 = w->xs[0] * u[0], z1 = w->xs[1] * u[1], z2 = w->xs[2] * u[2];
-    const float c3 = w->m3 * u[3];
-    const float cap = sqrtf((1.0f - w->m3 * w->m3) * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2])) *
-                          (1.0f + 16.0f * FLT_EPSILON) +
-                      c3 + 4.0f * FLT_EPSILON * fabsf(c3);
+    const float s4 = w->g4 * u[3];
+    const float beta = w->beta;
+    const float cap = sqrtf(z0 * z0 + z1 * z1 + z2 * z2) * (1.0f + 16.0f * FLT_EPSILON) + s4 +
+                      4.0f * FLT_EPSILON * (fabsf(s4) + fabsf(beta)) - beta;
+    unsigned long long excl = skip;
     float worst = 0.0f;
     int add = -1;
     int i;
+    for (i = 0; i < w->n_act; i++) {
+        excl |= 1ULL << w->act[i];
+    }
     for (i = 0; i < n; i++) {
         const float *a = p->a_cbf[i];
-        float t0, t1, t2, viol, mag;
-        if (w->d[i] >= cap) {
-            continue; /* cannot be violated (unused rows have d = FLT_MAX) */
+        float t0, t1, t2, cb, r, viol;
+        if (w->c[i] >= cap) {
+            continue; /* cannot be violated (null rows have c = FLT_MAX) */
         }
         t0 = a[0] * z0;
         t1 = a[1] * z1;
         t2 = a[2] * z2;
-        viol = (t0 + t1 + t2) * w->rs[i] + c3 - w->d[i];
+        cb = w->c[i] + beta;
+        r = qp_rho(w, i);
+        viol = r * ((t0 + t1 + t2) * w->inv[i] + s4 - cb);
         if (viol <= worst) {
             continue;
         }
-        mag = (fabsf(t0) + fabsf(t1) + fabsf(t2)) * w->rs[i] + fabsf(c3) + fabsf(w->d[i]);
-        qp_pick(w, i, viol, mag, skip, &worst, &add);
+        qp_pick(i, viol,
+                r * ((fabsf(t0) + fabsf(t1) + fabsf(t2)) * w->inv[i] + fabsf(s4) + fabsf(cb)), excl,
+                &worst, &add);
     }
     /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. */
     if (w->sfix[ROW_CLF(0)] > 0.0f) {
         const float *mi = w->mfix[ROW_CLF(0)];
-        const float di = w->d[ROW_CLF(n)];
-        qp_pick(w, ROW_CLF(n), qp_dot4(mi, u) - di,
+        const float di = w->dfix[ROW_CLF(0)];
+        qp_pick(ROW_CLF(n), qp_dot4(mi, u) - di,
                 fabsf(mi[0] * u[0]) + fabsf(mi[1] * u[1]) + fabsf(mi[2] * u[2]) +
                     fabsf(mi[3] * u[3]) + fabsf(di),
-                skip, &worst, &add);
+                excl, &worst, &add);
     }
     for (i = 0; i < 3; i++) {
-        const float dup = w->d[ROW_UPPER(n, i)], dlo = w->d[ROW_LOWER(n, i)];
-        qp_pick(w, ROW_UPPER(n, i), u[i] - dup, fabsf(u[i]) + fabsf(dup), skip, &worst, &add);
-        qp_pick(w, ROW_LOWER(n, i), -u[i] - dlo, fabsf(u[i]) + fabsf(dlo), skip, &worst, &add);
+        const float dup = w->dfix[ROW_UPPER(0, i)], dlo = w->dfix[ROW_LOWER(0, i)];
+        qp_pick(ROW_UPPER(n, i), u[i] - dup, fabsf(u[i]) + fabsf(dup), excl, &worst, &add);
+        qp_pick(ROW_LOWER(n, i), -u[i] - dlo, fabsf(u[i]) + fabsf(dlo), excl, &worst, &add);
     }
     if (w->sfix[ROW_DELTA(0)] > 0.0f) {
-        qp_pick(w, ROW_DELTA(n), -u[3], fabsf(u[3]), skip, &worst, &add);
+        qp_pick(ROW_DELTA(n), -u[3], fabsf(u[3]), excl, &worst, &add);
     }
     *worst_out = worst;
     return add;
@@ -519,7 +516,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         float tol;
         /* Equality-constrained problem on W: R^T y = d_W, R lam* = -y, u = Q y. */
         for (k = 0; k < n; k++) {
-            float acc = w->d[w->act[k]];
+            float acc = w->dw[k];
             for (i = 0; i < k; i++) {
                 acc -= w->r[i][k] * w->y[i];
             }
@@ -583,7 +580,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         {
             float worst;
             float madd[4], v[4], rc[4], c[4];
-            float rho, lam_add, noise = 0.0f;
+            float rho, lam_add, dadd, noise = 0.0f;
             int first;
             int add = qp_most_violated(w, p, skip, &worst);
             if (add < 0) {
@@ -593,7 +590,8 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             /* Anti-cycling at degenerate vertices: once u has not moved for
              * SY_QP_MAX_STALL iterations, a row violated only at the rounding
              * level is set aside until the working set changes. */
-            if (stall >= SY_QP_MAX_STALL && worst <= SY_QP_TOL_NOISE * (fabsf(w->d[add]) + unorm)) {
+            dadd = qp_rhs(w, p, add);
+            if (stall >= SY_QP_MAX_STALL && worst <= SY_QP_TOL_NOISE * (fabsf(dadd) + unorm)) {
                 skip |= 1ULL << add;
                 continue;
             }
@@ -605,7 +603,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             qp_row(w, p, add, madd);
             rho = qp_orth(w, n, madd, v, rc);
             if (rho > SY_QP_TOL_DEP && n < 4) {
-                qp_push(w, add, madd, v, rc, rho, 0.0f);
+                qp_push(w, add, madd, dadd, v, rc, rho, 0.0f);
                 skip = 0ULL;
                 continue;
             }
@@ -632,9 +630,9 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 if (first) {
                     /* Rounding level of the certificate value d_add - c . d_W
                      * (= minus the violation of m_add): the terms and |u|. */
-                    noise = fabsf(w->d[add]) + unorm;
+                    noise = fabsf(dadd) + unorm;
                     for (k = 0; k < n; k++) {
-                        noise += fabsf(c[k] * w->d[w->act[k]]);
+                        noise += fabsf(c[k] * w->dw[k]);
                     }
                     noise *= SY_QP_TOL_NOISE;
                 }
@@ -667,7 +665,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             }
             if (block >= 0) {
                 skip = 0ULL;
-                qp_push(w, add, madd, v, rc, rho, lam_add);
+                qp_push(w, add, madd, dadd, v, rc, rho, lam_add);
                 continue;
             }
             /* No row can leave: the ray p (from the current, dual feasible
@@ -696,44 +694,35 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
 }
 
 /* max_k (n_k . mu - c_k) over the non-null CBF rows, -FLT_MAX if none; size =
- * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). The
- * maxima of the ratios are found by cross-multiplication (norms > 0), so only
- * the two winners are divided. */
+ * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). */
 static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
                           float *size)
 {
-    float worst_num = -FLT_MAX, worst_den = 1.0f;
-    float big_num = 0.0f, big_den = 1.0f;
+    float worst = -FLT_MAX, big = 0.0f;
     int k;
     for (k = 0; k < p->n_cbf; k++) {
         const float *a = p->a_cbf[k];
-        const float nk = w->norm[k];
-        float v, mag;
-        if (!(nk > 0.0f)) {
+        const float ik = w->inv[k];
+        float v;
+        if (!(ik > 0.0f)) {
             continue;
         }
-        v = a[0] * mu[0] + a[1] * mu[1] + a[2] * mu[2] - p->b_cbf[k];
-        if (v * worst_den > worst_num * nk) {
-            worst_num = v;
-            worst_den = nk;
-        }
-        if (v > 0.0f && size != 0) {
-            mag = fabsf(a[0] * mu[0]) + fabsf(a[1] * mu[1]) + fabsf(a[2] * mu[2]) +
-                  fabsf(p->b_cbf[k]);
-            if (mag * big_den > big_num * nk) {
-                big_num = mag; /* size of the violated (relaxed, binding) rows only */
-                big_den = nk;
-            }
+        v = (a[0] * mu[0] + a[1] * mu[1] + a[2] * mu[2] - p->b_cbf[k]) * ik;
+        worst = v > worst ? v : worst;
+        if (v > 0.0f) { /* size of the violated (relaxed, binding) rows only */
+            const float mag = (fabsf(a[0] * mu[0]) + fabsf(a[1] * mu[1]) + fabsf(a[2] * mu[2]) +
+                               fabsf(p->b_cbf[k])) *
+                              ik;
+            big = mag > big ? mag : big;
         }
     }
-    if (size != 0) {
-        *size = big_num / big_den;
-    }
-    return worst_num > -FLT_MAX ? worst_num / worst_den : -FLT_MAX;
+    *size = big;
+    return worst;
 }
 
+/* The result at mu; viol = qp_violation at mu. */
 static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
-                    int with_multipliers, sy_qp_result_t *res)
+                    int with_multipliers, float viol, sy_qp_result_t *res)
 {
     int n = p->n_cbf;
     int j, k;
@@ -757,8 +746,8 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
     if (with_multipliers) {
         for (k = 0; k < w->n_act; k++) {
             int row = w->act[k];
-            if (row < n) { /* the row's scale is 1/rs */
-                res->lambda_cbf[row] = w->lam[k] * w->rs[row];
+            if (row < n) { /* the row's scale is 1/(rho inv) */
+                res->lambda_cbf[row] = w->lam[k] * qp_rho(w, row) * w->inv[row];
                 res->active_cbf[res->n_active_cbf++] = row;
             } else {
                 float nu = w->sfix[row - n] > 0.0f ? w->lam[k] / w->sfix[row - n] : 0.0f;
@@ -771,10 +760,7 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
             }
         }
     }
-    {
-        float v = qp_violation(w, p, mu, 0);
-        res->cbf_violation = v > -FLT_MAX ? v : 0.0f;
-    }
+    res->cbf_violation = viol > -FLT_MAX ? viol : 0.0f;
 }
 
 sy_qp_settings_t sy_qp_settings_default(void)
@@ -790,7 +776,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
     int null_violated = 0, fast, rows_ok = 1;
-    float mu[3];
+    float mu[3], size, cmin = FLT_MAX;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -811,35 +797,42 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
             fast &= md[j] >= problem->mu_min[j] && md[j] <= problem->mu_max[j];
         }
     }
+    /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d. */
     for (k = 0; k < n; k++) {
         const float *a = problem->a_cbf[k];
         const float *md = problem->mu_d;
+        const float b = problem->b_cbf[k];
         const float norm2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-        float amax = fabsf(a[0]);
-        amax = fabsf(a[1]) > amax ? fabsf(a[1]) : amax;
-        amax = fabsf(a[2]) > amax ? fabsf(a[2]) : amax;
-        /* amax <= 1e6 fails for inf and large entries, norm2 <= FLT_MAX for NaN. */
-        rows_ok &= (amax <= SY_QP_MAX_ABS) & (norm2 <= FLT_MAX) &
-                   (fabsf(problem->b_cbf[k]) <= SY_QP_MAX_ABS);
-        if (amax < SY_QP_NULL_ROW) {
-            work->norm[k] = 0.0f;
-            work->slack[k] = problem->b_cbf[k];
-            null_violated |= problem->b_cbf[k] < 0.0f;
+        const float dot = a[0] * md[0] + a[1] * md[1] + a[2] * md[2];
+        /* norm2 <= 1e12 implies every |A_kj| <= 1e6 and fails for NaN and inf;
+         * a row with 1e12 < norm2 <= 3e12 is left to qp_validate. */
+        rows_ok &= (norm2 <= SY_QP_MAX_ABS * SY_QP_MAX_ABS) & (fabsf(b) <= SY_QP_MAX_ABS);
+        /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
+        if (norm2 < 4.0e-18f && fabsf(a[0]) < SY_QP_NULL_ROW && fabsf(a[1]) < SY_QP_NULL_ROW &&
+            fabsf(a[2]) < SY_QP_NULL_ROW) {
+            work->inv[k] = 0.0f;
+            work->c[k] = FLT_MAX;
+            null_violated |= b < 0.0f;
         } else {
             /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
-            const float dot = a[0] * md[0] + a[1] * md[1] + a[2] * md[2];
-            work->norm[k] = sqrtf(norm2);
-            work->slack[k] = problem->b_cbf[k] - dot;
-            fast &= dot <= problem->b_cbf[k];
+            const float inv = 1.0f / sqrtf(norm2);
+            const float c = (b - dot) * inv;
+            work->inv[k] = inv;
+            work->c[k] = c;
+            cmin = c < cmin ? c : cmin;
+            fast &= dot <= b;
         }
     }
     if (!rows_ok) {
         st = qp_validate(problem, settings);
-        return st != SY_OK ? st : SY_ERR_RANGE;
+        if (st != SY_OK) {
+            return st;
+        }
     }
     if (fast && !null_violated) {
+        /* cbf_violation at mu_d is -min c_k. */
         work->n_act = 0;
-        qp_fill(work, problem, problem->mu_d, 0, result);
+        qp_fill(work, problem, problem->mu_d, 0, -cmin, result);
         result->delta = 0.0f;
         result->cbf_relax = 0.0f;
         result->status = SY_OK;
@@ -848,12 +841,12 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         return SY_OK;
     }
 
-    qp_setup_main(work, problem, 0.0f);
+    qp_setup_main(work, problem, 0.0f, 1);
     st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
     total = it;
     if (st != SY_QP_INFEASIBLE && !null_violated) {
         qp_mu_from_u(work, problem, mu);
-        qp_fill(work, problem, mu, 1, result);
+        qp_fill(work, problem, mu, 1, qp_violation(work, problem, mu, &size), result);
         result->cbf_relax = 0.0f;
         result->status = st;
         result->phase = 0;
@@ -864,7 +857,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     /* Fallback, phase 1: least uniform violation inside the box, warm started
      * from the rows that certified infeasibility. */
     {
-        float reach = 0.0f, lift, t1, size, relax;
+        float reach = 0.0f, lift, t1, relax, viol;
         float mu1[3];
         for (j = 0; j < 3; j++) {
             float lo = fabsf(problem->mu_d[j] - problem->mu_min[j]);
@@ -883,23 +876,21 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         } else {
             qp_mu_from_u(work, problem, mu1);
         }
-        t1 = qp_violation(work, problem, mu1, &size);
-        if (t1 < 0.0f) {
-            t1 = 0.0f;
-        }
+        viol = qp_violation(work, problem, mu1, &size);
+        t1 = viol > 0.0f ? viol : 0.0f;
         relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
 
         /* Phase 2: the original cost with the CBF rows relaxed by relax, warm
          * started from phase 1's working set. */
-        qp_setup_main(work, problem, relax);
+        qp_setup_main(work, problem, relax, 0);
         st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
         total += it;
         if (st == SY_OK) {
             qp_mu_from_u(work, problem, mu);
-            qp_fill(work, problem, mu, 1, result);
+            qp_fill(work, problem, mu, 1, qp_violation(work, problem, mu, &size), result);
             result->phase = 1;
         } else {
-            qp_fill(work, problem, mu1, 0, result);
+            qp_fill(work, problem, mu1, 0, viol, result);
             result->phase = 2;
         }
         result->cbf_relax = relax;

@@ -28,7 +28,7 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 1048 B.
+ * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 944 B.
  * Speed (exact, the result does not depend on them): a CBF row's unit LDP row
  * is formed only when it enters the working set (the scan evaluates it from
  * A_k, its scale and d_k); a CBF row whose d_k exceeds the largest value its
@@ -111,32 +111,34 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (1048 B); contents are scratch between calls.
- * CBF row k of the current phase's LDP is m_k = (A_k .* xs) rs_k + m3 e_4,
- * built when it enters the working set; the other rows are stored. */
+/* Caller-owned workspace (944 B); contents are scratch between calls.
+ * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
+ * d_k = rho_k (c_k + beta), formed only when needed; the fixed rows are stored. */
 typedef struct {
-    float x0[4];                   /* unconstrained minimiser of the current phase */
-    float xs[4];                   /* D^-1/2: x = x0 + xs .* u */
-    float sh[4];                   /* D^1/2 = 1 / xs */
-    float m3;                      /* 4th entry of every unit CBF row of the phase */
-    float norm[SY_MAX_OBSTACLES];  /* |A_k|, 0 for null rows */
-    float slack[SY_MAX_OBSTACLES]; /* b_k - A_k . mu_d [b units] */
-    float rs[SY_MAX_OBSTACLES];    /* CBF unit-row scale 1/|(A_k, g_4) .* xs|; 0 = unused */
-    float d[SY_MAX_OBSTACLES + 8]; /* LDP right-hand sides (CBF rows, then the fixed rows);
-                                      FLT_MAX for unused CBF rows */
-    float mfix[8][4];              /* unit LDP rows CLF, mu <= mu_max (3), mu >= mu_min (3),
-                                      delta >= 0 */
-    float sfix[8];                 /* their scale |g .* xs|; 0 = unused in this phase */
-    float u[4];                    /* LDP primal iterate */
-    int n_act;                     /* working-set size, [0, 4] */
-    int act[4];                    /* working-set row indices */
-    float lam[4];                  /* dual iterate on the working set, >= 0 */
-    float am[4][4];                /* unit rows of the working set */
-    float q[4][4];                 /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
-    float r[4][4];                 /* R: upper triangular, M_W^T = Q R */
-    float rinv[4];                 /* 1 / R[k][k] */
-    float y[4];                    /* R^-T d_W */
-    float lam_star[4];             /* equality-constrained multipliers on W */
+    float x0[4];                 /* unconstrained minimiser of the current phase */
+    float xs[4];                 /* D^-1/2: x = x0 + xs .* u */
+    float sh[4];                 /* D^1/2 = 1 / xs */
+    float g4;                    /* 4th entry of every CBF row before scaling (0 or -1) */
+    float beta;                  /* CBF shift of the phase: t_relax (main), -lift (phase 1) */
+    float rho0;                  /* rho_k of every CBF row of the phase; 0: rho[k] */
+    float inv[SY_MAX_OBSTACLES]; /* 1/|A_k|, 0 for null rows */
+    float c[SY_MAX_OBSTACLES];   /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows */
+    float rho[SY_MAX_OBSTACLES]; /* |A_k|/|A_k .* xs| of the main phases, unequal h_diag */
+    float dfix[8];               /* LDP right-hand sides of the fixed rows */
+    float mfix[8][4];            /* unit LDP rows CLF, mu <= mu_max (3), mu >= mu_min (3),
+                                    delta >= 0 */
+    float sfix[8];               /* their scale |g .* xs|; 0 = unused in this phase */
+    float u[4];                  /* LDP primal iterate */
+    int n_act;                   /* working-set size, [0, 4] */
+    int act[4];                  /* working-set row indices */
+    float lam[4];                /* dual iterate on the working set, >= 0 */
+    float am[4][4];              /* unit rows of the working set */
+    float dw[4];                 /* their right-hand sides */
+    float q[4][4];               /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
+    float r[4][4];               /* R: upper triangular, M_W^T = Q R */
+    float rinv[4];               /* 1 / R[k][k] */
+    float y[4];                  /* R^-T d_W */
+    float lam_star[4];           /* equality-constrained multipliers on W */
 } sy_qp_work_t;
 
 typedef struct {
