@@ -148,6 +148,11 @@ QP_INLINE float qp_dot4(const float *a, const float *b)
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
 }
 
+QP_INLINE float qp_max(float a, float b)
+{
+    return a > b ? a : b;
+}
+
 QP_INLINE float qp_clamp(float x, float lo, float hi)
 {
     return x < lo ? lo : (x > hi ? hi : x);
@@ -309,21 +314,25 @@ static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
  * rows cycle to the iteration limit on the nasty test family.) */
 static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *rc)
 {
-    int pass, k, j;
-    for (j = 0; j < 4; j++) {
-        v[j] = v_in[j];
-        rc[j] = 0.0f;
-    }
+    /* The residual in registers: this runs for every addition and refactorisation. */
+    float v0 = v_in[0], v1 = v_in[1], v2 = v_in[2], v3 = v_in[3];
+    int pass, k;
     for (pass = 0; pass < 2; pass++) {
         for (k = 0; k < n; k++) {
-            float c = qp_dot4(w->q[k], v);
-            rc[k] += c;
-            for (j = 0; j < 4; j++) {
-                v[j] -= c * w->q[k][j];
-            }
+            const float *q = w->q[k];
+            const float c = q[0] * v0 + q[1] * v1 + q[2] * v2 + q[3] * v3;
+            rc[k] = pass ? rc[k] + c : c;
+            v0 -= c * q[0];
+            v1 -= c * q[1];
+            v2 -= c * q[2];
+            v3 -= c * q[3];
         }
     }
-    return sqrtf(qp_dot4(v, v));
+    v[0] = v0;
+    v[1] = v1;
+    v[2] = v2;
+    v[3] = v3;
+    return sqrtf(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3);
 }
 
 /* Append column k of R and Q from the residual of a row (k = current size). */
@@ -438,24 +447,34 @@ static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
     const float cap = sqrtf(z0 * z0 + z1 * z1 + z2 * z2) * (1.0f + 16.0f * FLT_EPSILON) + s4 +
                       4.0f * FLT_EPSILON * (fabsf(s4) + fabsf(beta)) - beta;
     unsigned long long excl = skip;
+    const float *cp;
     float worst = 0.0f;
     int add = -1;
     int i;
     for (i = 0; i < w->n_act; i++) {
         excl |= 1ULL << w->act[i];
     }
-    for (i = 0; i < n; i++) {
-        const float *a = p->a_cbf[i];
-        float t0, t1, t2, cb, r, viol;
-        if (w->c[i] >= cap) {
-            continue; /* cannot be violated (null rows have c = FLT_MAX) */
+    for (cp = w->c - 1;;) {
+        const float *a;
+        float t0, t1, t2, cb, e, r, viol;
+        do { /* skip rows that cannot be violated (null rows: c = FLT_MAX; c[n] = -FLT_MAX) */
+            cp++;
+        } while (*cp >= cap);
+        i = (int)(cp - w->c);
+        if (i >= n) {
+            break;
         }
+        a = p->a_cbf[i];
         t0 = a[0] * z0;
         t1 = a[1] * z1;
         t2 = a[2] * z2;
         cb = w->c[i] + beta;
+        e = (t0 + t1 + t2) * w->inv[i] + s4 - cb;
+        if (e <= 0.0f) {
+            continue; /* viol = rho_k e > worst >= 0 needs e > 0 */
+        }
         r = qp_rho(w, i);
-        viol = r * ((t0 + t1 + t2) * w->inv[i] + s4 - cb);
+        viol = r * e;
         if (viol <= worst) {
             continue;
         }
@@ -564,16 +583,21 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             w->lam[k] = w->lam_star[k] > 0.0f ? w->lam_star[k] : 0.0f;
         }
         {
-            float du = 0.0f, uu = 0.0f;
-            for (j = 0; j < 4; j++) {
-                float acc = 0.0f;
-                for (k = 0; k < n; k++) {
-                    acc += w->q[k][j] * w->y[k];
-                }
-                du = fabsf(acc - w->u[j]) > du ? fabsf(acc - w->u[j]) : du;
-                w->u[j] = acc;
-                uu += acc * acc;
+            float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du, uu;
+            for (k = 0; k < n; k++) {
+                const float yk = w->y[k];
+                u0 += w->q[k][0] * yk;
+                u1 += w->q[k][1] * yk;
+                u2 += w->q[k][2] * yk;
+                u3 += w->q[k][3] * yk;
             }
+            du = qp_max(qp_max(fabsf(u0 - w->u[0]), fabsf(u1 - w->u[1])),
+                        qp_max(fabsf(u2 - w->u[2]), fabsf(u3 - w->u[3])));
+            w->u[0] = u0;
+            w->u[1] = u1;
+            w->u[2] = u2;
+            w->u[3] = u3;
+            uu = u0 * u0 + u1 * u1 + u2 * u2 + u3 * u3;
             unorm = sqrtf(uu);
             stall = du <= SY_QP_TOL_NOISE * unorm ? stall + 1 : 0;
         }
@@ -823,6 +847,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
             fast &= dot <= b;
         }
     }
+    work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
     if (!rows_ok) {
         st = qp_validate(problem, settings);
         if (st != SY_OK) {

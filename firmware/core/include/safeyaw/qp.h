@@ -122,7 +122,8 @@ typedef struct {
     float beta;                  /* CBF shift of the phase: t_relax (main), -lift (phase 1) */
     float rho0;                  /* rho_k of every CBF row of the phase; 0: rho[k] */
     float inv[SY_MAX_OBSTACLES]; /* 1/|A_k|, 0 for null rows */
-    float c[SY_MAX_OBSTACLES];   /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows */
+    float c[SY_MAX_OBSTACLES +
+            1]; /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows; c[N] = -FLT_MAX */
     float rho[SY_MAX_OBSTACLES]; /* |A_k|/|A_k .* xs| of the main phases, unequal h_diag */
     float dfix[8];               /* LDP right-hand sides of the fixed rows */
     float mfix[8][4];            /* unit LDP rows CLF, mu <= mu_max (3), mu >= mu_min (3),
