@@ -158,73 +158,41 @@ QP_INLINE float qp_clamp(float x, float lo, float hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
-/* Fixed row j (0 CLF, 1-3 upper box, 4-6 lower box, 7 delta) of the LDP from
- * g . x <= gb: m = (g .* xs)/s, d = (gb - g . x0)/s with s = |g .* xs|;
- * s = 0 marks the row unused (g = 0). */
-static void qp_set_fix(sy_qp_work_t *w, int j, const float *g, float gb)
-{
-    /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
-    float v[4];
-    float ss = 0.0f;
-    float inv;
-    int k;
-    for (k = 0; k < 4; k++) {
-        v[k] = g[k] * w->xs[k];
-        ss += v[k] * v[k];
-    }
-    if (!(ss > 0.0f)) {
-        w->sfix[j] = 0.0f;
-        w->dfix[j] = 0.0f;
-        for (k = 0; k < 4; k++) {
-            w->mfix[j][k] = 0.0f;
-        }
-        return;
-    }
-    w->sfix[j] = sqrtf(ss);
-    inv = 1.0f / w->sfix[j];
-    for (k = 0; k < 4; k++) {
-        w->mfix[j][k] = v[k] * inv;
-    }
-    w->dfix[j] = (gb - qp_dot4(g, w->x0)) * inv;
-}
-
-/* The fixed rows of a phase: the CLF row and delta >= 0 (only with clf), the box. */
+/* The fixed rows of a phase (0 CLF, 1-3 upper box, 4-6 lower box, 7 delta):
+ * the CLF row and delta >= 0 only in the main phases (clf = 1); sfix = 0 marks
+ * a row unused. The CLF row g . x <= b_clf, g = (a_clf, -1), has unit row
+ * (g .* xs)/s and d = (b_clf - g . x0)/s with s = |g .* xs| > 0; the box and
+ * delta rows are +-e_j (qp_row), s = xs_j, d = (+-bound -+ x0_j) / xs_j. */
 static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
 {
-    static const float zero[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    int j, k;
+    int j;
+    w->sfix[ROW_CLF(0)] = 0.0f;
+    w->dfix[ROW_CLF(0)] = 0.0f;
     if (clf) {
-        float g[4];
-        g[0] = p->a_clf[0];
-        g[1] = p->a_clf[1];
-        g[2] = p->a_clf[2];
-        g[3] = -1.0f;
-        qp_set_fix(w, ROW_CLF(0), g, p->b_clf);
-    } else {
-        qp_set_fix(w, ROW_CLF(0), zero, 0.0f);
+        /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
+        const float g[4] = {p->a_clf[0], p->a_clf[1], p->a_clf[2], -1.0f};
+        float v[4], ss = 0.0f, inv;
+        for (j = 0; j < 4; j++) {
+            v[j] = g[j] * w->xs[j];
+            ss += v[j] * v[j];
+        }
+        w->sfix[ROW_CLF(0)] = sqrtf(ss);
+        inv = 1.0f / w->sfix[ROW_CLF(0)];
+        for (j = 0; j < 4; j++) {
+            w->mclf[j] = v[j] * inv;
+        }
+        w->dfix[ROW_CLF(0)] = (p->b_clf - qp_dot4(g, w->x0)) * inv;
     }
-    /* Unit rows +-e_j: m = +-e_j, s = xs_j, d = (+-bound -+ x0_j) / xs_j. */
     for (j = 0; j < 3; j++) {
         const int up = ROW_UPPER(0, j), lo = ROW_LOWER(0, j);
         const float inv = w->sh[j]; /* 1 / xs_j */
-        for (k = 0; k < 4; k++) {
-            w->mfix[up][k] = 0.0f;
-            w->mfix[lo][k] = 0.0f;
-        }
-        w->mfix[up][j] = 1.0f;
-        w->mfix[lo][j] = -1.0f;
         w->sfix[up] = w->xs[j];
         w->sfix[lo] = w->xs[j];
         w->dfix[up] = (p->mu_max[j] - w->x0[j]) * inv;
         w->dfix[lo] = (w->x0[j] - p->mu_min[j]) * inv;
     }
-    /* delta >= 0: m = -e_4, s = xs_4, d = x0_4 / xs_4 = 0. */
-    for (k = 0; k < 4; k++) {
-        w->mfix[ROW_DELTA(0)][k] = 0.0f;
-    }
-    w->mfix[ROW_DELTA(0)][3] = clf ? -1.0f : 0.0f;
     w->sfix[ROW_DELTA(0)] = clf ? w->xs[3] : 0.0f;
-    w->dfix[ROW_DELTA(0)] = 0.0f;
+    w->dfix[ROW_DELTA(0)] = 0.0f; /* x0_4 = 0 */
 }
 
 /* The original problem with every non-null CBF row relaxed by |A_k| relax:
@@ -291,8 +259,16 @@ static void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float
         }
         m[3] = w->g4 * r;
     } else {
+        const int f = i - p->n_cbf;
         for (j = 0; j < 4; j++) {
-            m[j] = w->mfix[i - p->n_cbf][j];
+            m[j] = f == ROW_CLF(0) ? w->mclf[j] : 0.0f;
+        }
+        if (f >= ROW_DELTA(0)) {
+            m[3] = -1.0f;
+        } else if (f >= ROW_LOWER(0, 0)) {
+            m[f - ROW_LOWER(0, 0)] = -1.0f;
+        } else if (f >= ROW_UPPER(0, 0)) {
+            m[f - ROW_UPPER(0, 0)] = 1.0f;
         }
     }
 }
@@ -484,7 +460,7 @@ static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
     }
     /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. */
     if (w->sfix[ROW_CLF(0)] > 0.0f) {
-        const float *mi = w->mfix[ROW_CLF(0)];
+        const float *mi = w->mclf;
         const float di = w->dfix[ROW_CLF(0)];
         qp_pick(ROW_CLF(n), qp_dot4(mi, u) - di,
                 fabsf(mi[0] * u[0]) + fabsf(mi[1] * u[1]) + fabsf(mi[2] * u[2]) +
@@ -718,9 +694,10 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
 }
 
 /* max_k (n_k . mu - c_k) over the non-null CBF rows, -FLT_MAX if none; size =
- * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). */
+ * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). Also
+ * clears res->lambda_cbf and res->active_cbf (first N entries). */
 static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
-                          float *size)
+                          float *size, sy_qp_result_t *res)
 {
     float worst = -FLT_MAX, big = 0.0f;
     int k;
@@ -728,6 +705,8 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
         const float *a = p->a_cbf[k];
         const float ik = w->inv[k];
         float v;
+        res->lambda_cbf[k] = 0.0f; /* here, not in a loop of its own: no memset call */
+        res->active_cbf[k] = 0;
         if (!(ik > 0.0f)) {
             continue;
         }
@@ -744,23 +723,20 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
     return worst;
 }
 
-/* The result at mu; viol = qp_violation at mu. */
+/* The result at mu. */
 static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
-                    int with_multipliers, float viol, sy_qp_result_t *res)
+                    int with_multipliers, sy_qp_result_t *res)
 {
     int n = p->n_cbf;
     int j, k;
-    float dv;
+    float dv, size;
+    const float viol = qp_violation(w, p, mu, &size, res);
     for (j = 0; j < 3; j++) {
         res->mu[j] = mu[j];
         res->mu_qp[j] = mu[j] - p->mu_d[j];
     }
     dv = p->a_clf[0] * mu[0] + p->a_clf[1] * mu[1] + p->a_clf[2] * mu[2] - p->b_clf;
     res->delta = dv > 0.0f ? dv : 0.0f;
-    for (k = 0; k < n; k++) { /* entries from N on are unused */
-        res->lambda_cbf[k] = 0.0f;
-        res->active_cbf[k] = 0;
-    }
     for (j = 0; j < 6; j++) {
         res->lambda_box[j] = 0.0f;
     }
@@ -800,7 +776,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
     int null_violated = 0, fast, rows_ok = 1;
-    float mu[3], size, cmin = FLT_MAX;
+    float mu[3];
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -843,7 +819,6 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
             const float c = (b - dot) * inv;
             work->inv[k] = inv;
             work->c[k] = c;
-            cmin = c < cmin ? c : cmin;
             fast &= dot <= b;
         }
     }
@@ -855,9 +830,8 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
     }
     if (fast && !null_violated) {
-        /* cbf_violation at mu_d is -min c_k. */
         work->n_act = 0;
-        qp_fill(work, problem, problem->mu_d, 0, -cmin, result);
+        qp_fill(work, problem, problem->mu_d, 0, result);
         result->delta = 0.0f;
         result->cbf_relax = 0.0f;
         result->status = SY_OK;
@@ -871,7 +845,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     total = it;
     if (st != SY_QP_INFEASIBLE && !null_violated) {
         qp_mu_from_u(work, problem, mu);
-        qp_fill(work, problem, mu, 1, qp_violation(work, problem, mu, &size), result);
+        qp_fill(work, problem, mu, 1, result);
         result->cbf_relax = 0.0f;
         result->status = st;
         result->phase = 0;
@@ -882,7 +856,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     /* Fallback, phase 1: least uniform violation inside the box, warm started
      * from the rows that certified infeasibility. */
     {
-        float reach = 0.0f, lift, t1, relax, viol;
+        float reach = 0.0f, lift, t1, relax, viol, size;
         float mu1[3];
         for (j = 0; j < 3; j++) {
             float lo = fabsf(problem->mu_d[j] - problem->mu_min[j]);
@@ -901,7 +875,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         } else {
             qp_mu_from_u(work, problem, mu1);
         }
-        viol = qp_violation(work, problem, mu1, &size);
+        viol = qp_violation(work, problem, mu1, &size, result); /* result is rewritten below */
         t1 = viol > 0.0f ? viol : 0.0f;
         relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
 
@@ -912,10 +886,10 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         total += it;
         if (st == SY_OK) {
             qp_mu_from_u(work, problem, mu);
-            qp_fill(work, problem, mu, 1, qp_violation(work, problem, mu, &size), result);
+            qp_fill(work, problem, mu, 1, result);
             result->phase = 1;
         } else {
-            qp_fill(work, problem, mu1, 0, viol, result);
+            qp_fill(work, problem, mu1, 0, result);
             result->phase = 2;
         }
         result->cbf_relax = relax;

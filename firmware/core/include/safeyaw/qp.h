@@ -28,7 +28,7 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 944 B.
+ * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 836 B.
  * Speed (exact, the result does not depend on them): a CBF row's unit LDP row
  * is formed only when it enters the working set (the scan evaluates it from
  * A_k, its scale and d_k); a CBF row whose d_k exceeds the largest value its
@@ -111,7 +111,7 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (944 B); contents are scratch between calls.
+/* Caller-owned workspace (836 B); contents are scratch between calls.
  * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
  * d_k = rho_k (c_k + beta), formed only when needed; the fixed rows are stored. */
 typedef struct {
@@ -126,9 +126,9 @@ typedef struct {
             1]; /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows; c[N] = -FLT_MAX */
     float rho[SY_MAX_OBSTACLES]; /* |A_k|/|A_k .* xs| of the main phases, unequal h_diag */
     float dfix[8];               /* LDP right-hand sides of the fixed rows */
-    float mfix[8][4];            /* unit LDP rows CLF, mu <= mu_max (3), mu >= mu_min (3),
-                                    delta >= 0 */
-    float sfix[8];               /* their scale |g .* xs|; 0 = unused in this phase */
+    float mclf[4];               /* unit LDP row of the CLF (the box rows are +-e_j) */
+    float sfix[8];               /* scale |g .* xs| of the fixed rows CLF, mu <= mu_max (3),
+                                    mu >= mu_min (3), delta >= 0; 0 = unused in this phase */
     float u[4];                  /* LDP primal iterate */
     int n_act;                   /* working-set size, [0, 4] */
     int act[4];                  /* working-set row indices */
