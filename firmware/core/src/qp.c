@@ -367,16 +367,20 @@ static void qp_remove(sy_qp_work_t *w, int pos)
     }
 }
 
-/* Warm start: the rows of w->act that exist in the current phase and are
- * linearly independent become the working set with multipliers 0 (u = 0, the
- * dual iterate lam = 0, is dual feasible for any working set; the first pass
- * of qp_ldp drops the rows whose equality multipliers are negative). */
+/* Warm start: the rows of w->act, then w->extra (if >= 0), that exist in the
+ * current phase and are linearly independent become the working set with
+ * multipliers 0 (u = 0, the dual iterate lam = 0, is dual feasible for any
+ * working set; the first pass of qp_ldp drops the rows whose equality
+ * multipliers are negative). */
 static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
 {
-    int rows[4];
-    int count = w->n_act, k;
-    for (k = 0; k < count; k++) {
-        rows[k] = w->act[k];
+    int rows[5];
+    int count = 0, k;
+    for (k = 0; k < w->n_act; k++) {
+        rows[count++] = w->act[k];
+    }
+    if (w->extra >= 0) {
+        rows[count++] = w->extra;
     }
     w->n_act = 0;
     for (k = 0; k < count; k++) {
@@ -674,6 +678,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
              * feasible by construction (fallback phases): then the row is set
              * aside. */
             if (!feasible && (lam_add > 0.0f || worst > noise)) {
+                w->extra = add;
                 *iterations = iter;
                 return SY_QP_INFEASIBLE;
             }
@@ -854,7 +859,11 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     }
 
     /* Fallback, phase 1: least uniform violation inside the box, warm started
-     * from the rows that certified infeasibility. */
+     * from the rows that certified infeasibility (the working set and the row
+     * that could not enter it: phase 1 adds that row first otherwise). */
+    if (st != SY_QP_INFEASIBLE) {
+        work->extra = -1;
+    }
     {
         float reach = 0.0f, lift, t1, relax, viol, size;
         float mu1[3];
@@ -880,7 +889,13 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
 
         /* Phase 2: the original cost with the CBF rows relaxed by relax, warm
-         * started from phase 1's working set. */
+         * started from phase 1's working set, and the CLF row if mu1 violates
+         * it (then delta > 0 near mu1: the row is active). */
+        work->extra =
+            problem->a_clf[0] * mu1[0] + problem->a_clf[1] * mu1[1] + problem->a_clf[2] * mu1[2] >
+                    problem->b_clf
+                ? ROW_CLF(n)
+                : -1;
         qp_setup_main(work, problem, relax, 0);
         st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
         total += it;

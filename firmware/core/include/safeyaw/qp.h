@@ -132,6 +132,7 @@ typedef struct {
     float u[4];                  /* LDP primal iterate */
     int n_act;                   /* working-set size, [0, 4] */
     int act[4];                  /* working-set row indices */
+    int extra;                   /* row tried first by the next warm start, -1 if none */
     float lam[4];                /* dual iterate on the working set, >= 0 */
     float am[4][4];              /* unit rows of the working set */
     float dw[4];                 /* their right-hand sides */
