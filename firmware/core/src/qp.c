@@ -704,6 +704,7 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
 static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
                           float *size, sy_qp_result_t *res)
 {
+    const float m0 = mu[0], m1 = mu[1], m2 = mu[2]; /* not reloaded after the stores to res */
     float worst = -FLT_MAX, big = 0.0f;
     int k;
     for (k = 0; k < p->n_cbf; k++) {
@@ -715,12 +716,11 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
         if (!(ik > 0.0f)) {
             continue;
         }
-        v = (a[0] * mu[0] + a[1] * mu[1] + a[2] * mu[2] - p->b_cbf[k]) * ik;
+        v = (a[0] * m0 + a[1] * m1 + a[2] * m2 - p->b_cbf[k]) * ik;
         worst = v > worst ? v : worst;
         if (v > 0.0f) { /* size of the violated (relaxed, binding) rows only */
-            const float mag = (fabsf(a[0] * mu[0]) + fabsf(a[1] * mu[1]) + fabsf(a[2] * mu[2]) +
-                               fabsf(p->b_cbf[k])) *
-                              ik;
+            const float mag =
+                (fabsf(a[0] * m0) + fabsf(a[1] * m1) + fabsf(a[2] * m2) + fabsf(p->b_cbf[k])) * ik;
             big = mag > big ? mag : big;
         }
     }
@@ -781,7 +781,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
     int null_violated = 0, fast, rows_ok = 1;
-    float mu[3];
+    float mu[3], md0, md1, md2;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -802,13 +802,16 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
             fast &= md[j] >= problem->mu_min[j] && md[j] <= problem->mu_max[j];
         }
     }
-    /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d. */
+    /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d
+     * (mu_d in registers: the stores to work could alias the problem). */
+    md0 = problem->mu_d[0];
+    md1 = problem->mu_d[1];
+    md2 = problem->mu_d[2];
     for (k = 0; k < n; k++) {
         const float *a = problem->a_cbf[k];
-        const float *md = problem->mu_d;
         const float b = problem->b_cbf[k];
         const float norm2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-        const float dot = a[0] * md[0] + a[1] * md[1] + a[2] * md[2];
+        const float dot = a[0] * md0 + a[1] * md1 + a[2] * md2;
         /* norm2 <= 1e12 implies every |A_kj| <= 1e6 and fails for NaN and inf;
          * a row with 1e12 < norm2 <= 3e12 is left to qp_validate. */
         rows_ok &= (norm2 <= SY_QP_MAX_ABS * SY_QP_MAX_ABS) & (fabsf(b) <= SY_QP_MAX_ABS);
