@@ -288,7 +288,7 @@ static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 /* Orthogonalise v_in against q[0..n-1] twice: v = residual, rc = Q^T v_in.
  * (Always twice: a DGKS-style conditional second pass let nearly dependent
  * rows cycle to the iteration limit on the nasty test family.) */
-static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *rc)
+static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *restrict rc)
 {
     /* The residual in registers: this runs for every addition and refactorisation. */
     float v0 = v_in[0], v1 = v_in[1], v2 = v_in[2], v3 = v_in[3];

@@ -29,13 +29,17 @@
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
  * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 836 B.
- * Speed (exact, the result does not depend on them): a CBF row's unit LDP row
- * is formed only when it enters the working set (the scan evaluates it from
- * A_k, its scale and d_k); a CBF row whose d_k exceeds the largest value its
+ * Speed (exact, the result does not depend on them): 1/|A_k| and the unit
+ * slack c_k = (b_k - A_k . mu_d)/|A_k| are computed once per solve, in the
+ * validation loop; every phase's CBF rows are an affine map of them (no
+ * per-row setup per phase), and a row's unit LDP row is formed only when it
+ * enters the working set; a CBF row whose c_k exceeds the largest value its
  * unit row can take at u is skipped unevaluated (far obstacles cost one
  * compare per pass); a removal refactorises only the columns after it; the
  * fallback phases start from the previous phase's working set (rows with
- * negative multipliers leave at the first pass).
+ * negative multipliers leave at the first pass), phase 1 with the row of the
+ * Farkas certificate added and phase 2 with the CLF row added when mu1
+ * violates it (delta > 0 near mu1).
  *
  * Infeasible problems (status SY_QP_INFEASIBLE). Only the CBF rows and the box
  * can conflict (delta absorbs the CLF row). The fallback, in two phases:
