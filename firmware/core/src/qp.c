@@ -19,7 +19,7 @@
 
 QP_INLINE int qp_finite(float x)
 {
-    return (x == x) && fabsf(x) <= FLT_MAX;
+    return fabsf(x) <= FLT_MAX; /* false for NaN */
 }
 
 /* SY_OK, SY_ERR_NONFINITE or SY_ERR_RANGE for n values bounded by bound. */
@@ -170,18 +170,17 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
     w->dfix[ROW_CLF(0)] = 0.0f;
     if (clf) {
         /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
-        const float g[4] = {p->a_clf[0], p->a_clf[1], p->a_clf[2], -1.0f};
-        float v[4], ss = 0.0f, inv;
-        for (j = 0; j < 4; j++) {
-            v[j] = g[j] * w->xs[j];
-            ss += v[j] * v[j];
-        }
-        w->sfix[ROW_CLF(0)] = sqrtf(ss);
-        inv = 1.0f / w->sfix[ROW_CLF(0)];
-        for (j = 0; j < 4; j++) {
-            w->mclf[j] = v[j] * inv;
-        }
-        w->dfix[ROW_CLF(0)] = (p->b_clf - qp_dot4(g, w->x0)) * inv;
+        const float *g = p->a_clf;
+        const float v0 = g[0] * w->xs[0], v1 = g[1] * w->xs[1], v2 = g[2] * w->xs[2];
+        const float v3 = -w->xs[3];
+        const float sc = sqrtf(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3), inv = 1.0f / sc;
+        w->sfix[ROW_CLF(0)] = sc;
+        w->mclf[0] = v0 * inv;
+        w->mclf[1] = v1 * inv;
+        w->mclf[2] = v2 * inv;
+        w->mclf[3] = v3 * inv;
+        w->dfix[ROW_CLF(0)] =
+            (p->b_clf - (g[0] * w->x0[0] + g[1] * w->x0[1] + g[2] * w->x0[2] - w->x0[3])) * inv;
     }
     for (j = 0; j < 3; j++) {
         const int up = ROW_UPPER(0, j), lo = ROW_LOWER(0, j);
@@ -200,13 +199,17 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
  * weights (equal weights: rho_k = sqrt(h_0) for every row). */
 static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax, int first)
 {
-    const float sh0 = sqrtf(p->h_diag[0]);
+    const float sh0 = sqrtf(p->h_diag[0]), xs0 = 1.0f / sh0;
     const int iso = p->h_diag[1] == p->h_diag[0] && p->h_diag[2] == p->h_diag[0];
     int k, j;
     for (j = 0; j < 3; j++) {
         w->x0[j] = p->mu_d[j];
-        w->sh[j] = j == 0 || !iso ? sqrtf(p->h_diag[j]) : sh0;
-        w->xs[j] = j == 0 || !iso ? 1.0f / w->sh[j] : w->xs[0];
+        w->sh[j] = sh0;
+        w->xs[j] = xs0;
+    }
+    for (j = 1; j < 3 && !iso; j++) {
+        w->sh[j] = sqrtf(p->h_diag[j]);
+        w->xs[j] = 1.0f / w->sh[j];
     }
     w->x0[3] = 0.0f;
     w->sh[3] = sqrtf(p->xi);
@@ -434,12 +437,12 @@ static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
     for (i = 0; i < w->n_act; i++) {
         excl |= 1ULL << w->act[i];
     }
-    for (cp = w->c - 1;;) {
+    for (cp = w->c;; cp++) {
         const float *a;
         float t0, t1, t2, cb, e, r, viol;
-        do { /* skip rows that cannot be violated (null rows: c = FLT_MAX; c[n] = -FLT_MAX) */
+        while (*cp >= cap) { /* cannot be violated (null rows: c = FLT_MAX; c[n] = -FLT_MAX) */
             cp++;
-        } while (*cp >= cap);
+        }
         i = (int)(cp - w->c);
         if (i >= n) {
             break;
