@@ -28,7 +28,7 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 836 B.
+ * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 840 B.
  * Speed (exact, the result does not depend on them): 1/|A_k| and the unit
  * slack c_k = (b_k - A_k . mu_d)/|A_k| are computed once per solve, in the
  * validation loop; every phase's CBF rows are an affine map of them (no
@@ -115,7 +115,7 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (836 B); contents are scratch between calls.
+/* Caller-owned workspace (840 B); contents are scratch between calls.
  * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
  * d_k = rho_k (c_k + beta), formed only when needed; the fixed rows are stored. */
 typedef struct {
@@ -126,8 +126,8 @@ typedef struct {
     float beta;                  /* CBF shift of the phase: t_relax (main), -lift (phase 1) */
     float rho0;                  /* rho_k of every CBF row of the phase; 0: rho[k] */
     float inv[SY_MAX_OBSTACLES]; /* 1/|A_k|, 0 for null rows */
-    float c[SY_MAX_OBSTACLES +
-            1]; /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows; c[N] = -FLT_MAX */
+    /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows; c[N] = -FLT_MAX ends the scan */
+    float c[SY_MAX_OBSTACLES + 1];
     float rho[SY_MAX_OBSTACLES]; /* |A_k|/|A_k .* xs| of the main phases, unequal h_diag */
     float dfix[8];               /* LDP right-hand sides of the fixed rows */
     float mclf[4];               /* unit LDP row of the CLF (the box rows are +-e_j) */
@@ -136,7 +136,7 @@ typedef struct {
     float u[4];                  /* LDP primal iterate */
     int n_act;                   /* working-set size, [0, 4] */
     int act[4];                  /* working-set row indices */
-    int extra;                   /* row tried first by the next warm start, -1 if none */
+    int extra;                   /* row added by the next warm start, -1 if none */
     float lam[4];                /* dual iterate on the working set, >= 0 */
     float am[4][4];              /* unit rows of the working set */
     float dw[4];                 /* their right-hand sides */
