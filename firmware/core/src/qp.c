@@ -363,6 +363,7 @@ static void qp_remove(sy_qp_work_t *w, int pos)
         }
     }
     w->n_act--;
+    w->rinv[w->n_act] = 0.0f; /* the unused column stays finite */
     for (k = pos; k < w->n_act; k++) {
         float v[4], rc[4];
         float rho = qp_orth(w, k, w->am[k], v, rc);
@@ -509,6 +510,14 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
     for (j = 0; j < 4; j++) {
         w->u[j] = 0.0f;
     }
+    for (j = w->n_act; j < 4; j++) { /* unused columns of R: see the solve below */
+        int i;
+        w->rinv[j] = 0.0f;
+        w->dw[j] = 0.0f;
+        for (i = 0; i < j; i++) {
+            w->r[i][j] = 0.0f;
+        }
+    }
     for (;;) {
         int n = w->n_act;
         int k, i;
@@ -516,23 +525,33 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         float alpha = 1.0f;
         float scale = 0.0f;
         float tol;
-        /* Equality-constrained problem on W: R^T y = d_W, R lam* = -y, u = Q y. */
-        for (k = 0; k < n; k++) {
-            float acc = w->dw[k];
-            for (i = 0; i < k; i++) {
-                acc -= w->r[i][k] * w->y[i];
-            }
-            w->y[k] = acc * w->rinv[k];
-        }
-        for (k = n - 1; k >= 0; k--) {
-            float acc = -w->y[k];
-            for (i = k + 1; i < n; i++) {
-                acc -= w->r[k][i] * w->lam_star[i];
-            }
-            w->lam_star[k] = acc * w->rinv[k];
-            if (fabsf(w->lam_star[k]) > scale) {
-                scale = fabsf(w->lam_star[k]);
-            }
+        /* Equality-constrained problem on W: R^T y = d_W, R lam* = -y, u = Q y.
+         * From 2 rows on written out for 4 columns: those from n on have rinv = 0
+         * and finite entries, so they give y = lam* = 0 and add exact zeros. */
+        if (n <= 1) {
+            w->y[0] = n ? w->dw[0] * w->rinv[0] : 0.0f;
+            w->lam_star[0] = -w->y[0] * w->rinv[0];
+            scale = fabsf(w->lam_star[0]);
+        } else {
+            float (*const r)[4] = w->r;
+            const float *ri = w->rinv, *d = w->dw;
+            const float y0 = d[0] * ri[0];
+            const float y1 = (d[1] - r[0][1] * y0) * ri[1];
+            const float y2 = (d[2] - r[0][2] * y0 - r[1][2] * y1) * ri[2];
+            const float y3 = (d[3] - r[0][3] * y0 - r[1][3] * y1 - r[2][3] * y2) * ri[3];
+            const float l3 = -y3 * ri[3];
+            const float l2 = (-y2 - r[2][3] * l3) * ri[2];
+            const float l1 = (-y1 - r[1][2] * l2 - r[1][3] * l3) * ri[1];
+            const float l0 = (-y0 - r[0][1] * l1 - r[0][2] * l2 - r[0][3] * l3) * ri[0];
+            w->y[0] = y0;
+            w->y[1] = y1;
+            w->y[2] = y2;
+            w->y[3] = y3;
+            w->lam_star[0] = l0;
+            w->lam_star[1] = l1;
+            w->lam_star[2] = l2;
+            w->lam_star[3] = l3;
+            scale = qp_max(qp_max(fabsf(l0), fabsf(l1)), qp_max(fabsf(l2), fabsf(l3)));
         }
         tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
         for (k = 0; k < n; k++) {
