@@ -137,6 +137,29 @@ static void test_infeasible_fallback(void)
     CHECK_NEAR(r.cbf_violation, t1 + margin, 1e-4);
 }
 
+/* The same infeasible pair with the CLF row mu_y <= 0 + delta violated at the
+ * phase-1 point (phase 2 starts with it): min 1/2 (y - 2)^2 + 5 delta^2 with
+ * delta = y gives y = delta = 2/11, lambda_clf = xi delta = 20/11. */
+static void test_infeasible_fallback_clf(void)
+{
+    sy_qp_problem_t p = base_problem();
+    sy_qp_settings_t s = sy_qp_settings_default();
+    sy_qp_result_t r;
+    float margin = SY_QP_RELAX_REL * (1.0f + 6.0f + 6.0f);
+    p.mu_d[0] = 1.0f;
+    p.mu_d[1] = 2.0f;
+    p.a_clf[1] = 1.0f;
+    p.b_clf = 0.0f;
+    add_row(&p, 1.0f, 0.0f, 0.0f, -6.0f);
+    add_row(&p, -2.0f, 0.0f, 0.0f, -12.0f);
+    CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_QP_INFEASIBLE);
+    CHECK(r.phase == 1 && r.clf_active == 1 && inside_box(&p, &r));
+    CHECK_NEAR(r.mu[0], margin, 1e-4);
+    CHECK_NEAR(r.mu[1], 2.0f / 11.0f, 1e-5);
+    CHECK_NEAR(r.delta, 2.0f / 11.0f, 1e-5);
+    CHECK_NEAR(r.lambda_clf, 20.0f / 11.0f, 1e-4);
+}
+
 /* Many obstacles all around: the box cannot satisfy them; output still finite. */
 static void test_crowded_infeasible(void)
 {
@@ -234,6 +257,7 @@ int main(void)
     test_clf_slack();
     test_degenerate_rows();
     test_infeasible_fallback();
+    test_infeasible_fallback_clf();
     test_crowded_infeasible();
     test_iteration_limit();
     test_invalid_inputs();
