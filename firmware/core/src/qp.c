@@ -516,8 +516,8 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
         w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
     }
-    for (j = w->n_act; j < 4; j++) {
-        w->rinv[j] = 0.0f;
+    for (j = 0; j < 4; j++) { /* (a select, not a memset call) */
+        w->rinv[j] = j < w->n_act ? w->rinv[j] : 0.0f;
     }
     for (;;) {
         int n = w->n_act;
