@@ -117,7 +117,8 @@ typedef struct {
 
 /* Caller-owned workspace (840 B); contents are scratch between calls.
  * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
- * d_k = rho_k (c_k + beta), formed only when needed; the fixed rows are stored. */
+ * d_k = rho_k (c_k + beta), formed only when needed; of the fixed rows only the
+ * CLF row is stored (the box and delta rows are +-e_j). */
 typedef struct {
     float x0[4];                 /* unconstrained minimiser of the current phase */
     float xs[4];                 /* D^-1/2: x = x0 + xs .* u */
@@ -141,8 +142,8 @@ typedef struct {
     float am[4][4];              /* unit rows of the working set */
     float dw[4];                 /* their right-hand sides */
     float q[4][4];               /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
-    float r[4][4];               /* R: upper triangular, M_W^T = Q R */
-    float rinv[4];               /* 1 / R[k][k] */
+    float r[4][4];               /* R: upper triangular, M_W^T = Q R; finite beyond n_act */
+    float rinv[4];               /* 1 / R[k][k], 0 from n_act on */
     float y[4];                  /* R^-T d_W */
     float lam_star[4];           /* equality-constrained multipliers on W */
 } sy_qp_work_t;
