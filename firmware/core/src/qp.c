@@ -354,21 +354,19 @@ static void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const fl
 static void qp_remove(sy_qp_work_t *w, int pos)
 {
     int k, j;
-    for (k = pos; k + 1 < w->n_act; k++) {
+    w->n_act--;
+    for (k = pos; k < w->n_act; k++) { /* shift entry k + 1 down, refactorise column k */
+        float v[4], rc[4], rho;
         w->act[k] = w->act[k + 1];
         w->lam[k] = w->lam[k + 1];
         w->dw[k] = w->dw[k + 1];
         for (j = 0; j < 4; j++) {
             w->am[k][j] = w->am[k + 1][j];
         }
-    }
-    w->n_act--;
-    w->rinv[w->n_act] = 0.0f; /* the unused column stays finite */
-    for (k = pos; k < w->n_act; k++) {
-        float v[4], rc[4];
-        float rho = qp_orth(w, k, w->am[k], v, rc);
+        rho = qp_orth(w, k, w->am[k], v, rc);
         qp_qr_put(w, k, v, rc, rho);
     }
+    w->rinv[w->n_act] = 0.0f; /* the unused column stays finite */
 }
 
 /* Warm start: the rows of w->act, then w->extra (if >= 0), that exist in the
