@@ -376,24 +376,20 @@ static void qp_remove(sy_qp_work_t *w, int pos)
  * multipliers are negative). */
 static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
 {
-    int rows[5];
-    int count = 0, k;
-    for (k = 0; k < w->n_act; k++) {
-        rows[count++] = w->act[k];
-    }
-    if (w->extra >= 0) {
-        rows[count++] = w->extra;
-    }
+    const int count = w->n_act;
+    int k;
     w->n_act = 0;
-    for (k = 0; k < count; k++) {
+    /* In place: entry n_act <= k is written after act[k] is read. */
+    for (k = 0; k <= count; k++) {
+        const int row = k < count ? w->act[k] : w->extra;
         float m[4], v[4], rc[4], rho;
-        if (!qp_row_used(w, p, rows[k])) {
+        if (row < 0 || !qp_row_used(w, p, row) || w->n_act >= 4) {
             continue;
         }
-        qp_row(w, p, rows[k], m);
+        qp_row(w, p, row, m);
         rho = qp_orth(w, w->n_act, m, v, rc);
         if (rho > SY_QP_TOL_DEP) {
-            qp_push(w, rows[k], m, qp_rhs(w, p, rows[k]), v, rc, rho, 0.0f);
+            qp_push(w, row, m, qp_rhs(w, p, row), v, rc, rho, 0.0f);
         }
     }
 }
