@@ -869,10 +869,13 @@ typedef struct {
 /* Eq. ObjectiveFunction5 (wrapped angle difference), and its slope in *slope. */
 static float gamma_bar(penalised_t *g, float psi, float *slope)
 {
-    const float d = sy_wrap_pi(psi - g->psi_prev);
     g->evaluations++;
-    const float value = objective_at(g->work, psi, slope) - g->penalty * d * d;
-    *slope -= 2.0f * g->penalty * d;
+    float value = objective_at(g->work, psi, slope);
+    if (g->penalty > 0.0f) {
+        const float d = sy_wrap_pi(psi - g->psi_prev);
+        value -= g->penalty * d * d;
+        *slope -= 2.0f * g->penalty * d;
+    }
     return value;
 }
 
@@ -1075,7 +1078,9 @@ static SY_NOINLINE grid_slopes_t grid_slopes(penalised_t *g, int index, int step
             objective_at(work, psi, &out.slope[n]);
             g->evaluations++;
         }
-        out.slope[n] -= 2.0f * g->penalty * sy_wrap_pi(psi - g->psi_prev);
+        if (g->penalty > 0.0f) {
+            out.slope[n] -= 2.0f * g->penalty * sy_wrap_pi(psi - g->psi_prev);
+        }
         if (n != 1 || out.slope[1] == 0.0f) {
             break;
         }
