@@ -371,29 +371,43 @@ sy_status_t sy_ctl_quat_error(const float q[4], const float q_d[4], float q_e[4]
     return SY_OK;
 }
 
+sy_status_t sy_symmetric_check_full(const float *m, int n)
+{
+    float acc = 0.0f, mmax = 0.0f, asym = 0.0f;
+    int i, j;
+
+    for (i = 0; i < n * n; i++) {
+        acc += m[i] - m[i];
+    }
+    if (!(acc == 0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    for (i = 0; i < n * n; i++) {
+        mmax = sy_ctl_max(mmax, fabsf(m[i]));
+    }
+    for (i = 0; i < n; i++) {
+        for (j = i + 1; j < n; j++) {
+            asym = sy_ctl_max(asym, fabsf(m[i * n + j] - m[j * n + i]));
+        }
+    }
+    return asym <= 1.0e-5f * mmax ? SY_OK : SY_ERR_RANGE;
+}
+
 sy_status_t sy_ctl_attitude_params_check(const sy_ctl_attitude_params_t *p)
 {
     const float (*j)[3] = p->inertia_kg_m2;
-    float jmax = 0.0f, m2, m3;
-    int r, c;
+    float m2, m3;
+    sy_status_t status;
 
-    if (!isfinite(p->k_q_per_s2) || !isfinite(p->k_w_per_s) || !sy_all_finite(&j[0][0], 9)) {
+    if (!((p->k_q_per_s2 - p->k_q_per_s2) + (p->k_w_per_s - p->k_w_per_s) == 0.0f)) {
         return SY_ERR_NONFINITE;
     }
-    for (r = 0; r < 3; r++) {
-        for (c = 0; c < 3; c++) {
-            jmax = sy_ctl_max(jmax, fabsf(j[r][c]));
-        }
+    status = sy_symmetric_check(&j[0][0], 3);
+    if (status != SY_OK) {
+        return status;
     }
     if (!(p->k_q_per_s2 > 0.0f) || !(p->k_w_per_s > 0.0f)) {
         return SY_ERR_RANGE;
-    }
-    for (r = 0; r < 3; r++) {
-        for (c = r + 1; c < 3; c++) {
-            if (fabsf(j[r][c] - j[c][r]) > 1.0e-5f * jmax) {
-                return SY_ERR_RANGE;
-            }
-        }
     }
     /* Sylvester: leading principal minors positive (J positive definite). */
     m2 = j[0][0] * j[1][1] - j[0][1] * j[1][0];

@@ -7,25 +7,78 @@
 #ifndef SAFEYAW_CONTROL_INTERNAL_H
 #define SAFEYAW_CONTROL_INTERNAL_H
 
+#include <stdint.h>
+#include <string.h>
+
 #include "safeyaw/control.h"
 
 #if defined(__GNUC__)
 #define SY_ALWAYS_INLINE static inline __attribute__((always_inline))
+#define SY_PRAGMA(x)     _Pragma(#x)
+/* Write a loop with a constant trip count out: -Os keeps loops rolled, and on
+ * the M4 a rolled iteration costs about as much again in counter and branch. */
+#define SY_UNROLL(n) SY_PRAGMA(GCC unroll n)
 #else
 #define SY_ALWAYS_INLINE static inline
+#define SY_UNROLL(n)
 #endif
 
 /* 1 if all n values are finite: x - x is 0 for finite x and NaN otherwise,
- * so one comparison at the end replaces a branch per value. Inlined: it runs
- * on a few values at a time, where a call costs as much as the loop. */
+ * so one comparison at the end replaces a branch per value. Inlined and
+ * written out (n is a constant at every call, at most 36). */
 SY_ALWAYS_INLINE int sy_all_finite(const float *x, int n)
 {
     float acc = 0.0f;
     int i;
+    SY_UNROLL(36)
     for (i = 0; i < n; i++) {
         acc += x[i] - x[i];
     }
     return acc == 0.0f;
+}
+
+/* The bit pattern of *x: compared as integers, two floats cost two pipelined
+ * LDRs and an EOR on the M4 instead of two VLDRs, a VCMP and a VMRS. */
+SY_ALWAYS_INLINE uint32_t sy_f32_bits(const float *x)
+{
+    uint32_t u;
+    memcpy(&u, x, sizeof u);
+    return u;
+}
+
+/* The general case of sy_symmetric_check: every entry checked for
+ * finiteness, then the largest asymmetry against 1e-5 of the largest entry. */
+sy_status_t sy_symmetric_check_full(const float *m, int n);
+
+/* SY_ERR_NONFINITE unless every entry of the n x n row-major m is finite,
+ * SY_ERR_RANGE unless max |m_ij - m_ji| <= 1e-5 max |m_ij|, else SY_OK (the
+ * CLF's P, the inertia J; n a constant <= 6). A bit-for-bit symmetric m (the
+ * usual case) has zero asymmetry and needs no largest entry, and its lower
+ * triangle is finite if the upper one is. */
+SY_ALWAYS_INLINE sy_status_t sy_symmetric_check(const float *m, int n)
+{
+    uint32_t diff = 0;
+    float acc = 0.0f;
+    int i, j;
+
+    SY_UNROLL(6)
+    for (i = 0; i < n; i++) {
+        SY_UNROLL(6)
+        for (j = i; j < n; j++) {
+            acc += m[i * n + j] - m[i * n + j];
+        }
+    }
+    if (!(acc == 0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    SY_UNROLL(6)
+    for (i = 0; i < n; i++) {
+        SY_UNROLL(6)
+        for (j = i + 1; j < n; j++) {
+            diff |= sy_f32_bits(&m[i * n + j]) ^ sy_f32_bits(&m[j * n + i]);
+        }
+    }
+    return diff == 0 ? SY_OK : sy_symmetric_check_full(m, n);
 }
 
 /* SY_ERR_NONFINITE if K is not finite. */

@@ -9,12 +9,6 @@
 #include "safeyaw/control.h"
 #include "safeyaw/vec3.h"
 
-/* max without a newlib call (inputs are finite here). */
-static inline float sy_safety_max(float a, float b)
-{
-    return a > b ? a : b;
-}
-
 sy_cbf_params_t sy_cbf_params_default(void)
 {
     sy_cbf_params_t p;
@@ -133,24 +127,14 @@ sy_status_t sy_cbf_eval(const sy_cbf_row_t *row, const float mu_m_s2[3], float *
  * positive diagonal. */
 static sy_status_t sy_clf_check_p(const float p[6][6])
 {
-    float acc = 0.0f, pmax = 0.0f, asym = 0.0f;
-    int i, j, ok = 1;
-
-    /* One pass over the pairs (i <= j): finiteness as a sum of x - x (0 or
-     * NaN), the largest entry and the largest asymmetry. */
-    for (i = 0; i < 6; i++) {
-        ok &= p[i][i] > 0.0f;
-        for (j = i; j < 6; j++) {
-            const float a = p[i][j], b = p[j][i];
-            acc += (a - a) + (b - b);
-            pmax = sy_safety_max(pmax, sy_safety_max(fabsf(a), fabsf(b)));
-            asym = sy_safety_max(asym, fabsf(a - b));
-        }
+    const sy_status_t status = sy_symmetric_check(&p[0][0], 6);
+    if (status != SY_OK) {
+        return status;
     }
-    if (!(acc == 0.0f)) {
-        return SY_ERR_NONFINITE;
-    }
-    return ok && asym <= 1.0e-5f * pmax ? SY_OK : SY_ERR_RANGE;
+    return p[0][0] > 0.0f && p[1][1] > 0.0f && p[2][2] > 0.0f && p[3][3] > 0.0f && p[4][4] > 0.0f &&
+                   p[5][5] > 0.0f
+               ? SY_OK
+               : SY_ERR_RANGE;
 }
 
 sy_status_t sy_clf_params_check(const sy_clf_params_t *params)
