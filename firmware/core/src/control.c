@@ -485,13 +485,11 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
 
 /* ------------------------------------------------------------------- mixer */
 
-/* Signs of tau_x / a, tau_y / a and tau_z / k in motor i's force (layout in
- * control.h): f_i = T/4 + (SX_i tau_x / a + SY_i tau_y / a + SZ_i tau_z / k)
- * / 4. */
-static const float sy_mix_sx[4] = {-1.0f, -1.0f, 1.0f, 1.0f};
-static const float sy_mix_sy[4] = {-1.0f, 1.0f, 1.0f, -1.0f};
-static const float sy_mix_sz[4] = {-1.0f, 1.0f, -1.0f, 1.0f};
-
+/* Motor i's force is f_i = T/4 + (SX_i tau_x / a + SY_i tau_y / a + SZ_i
+ * tau_z / k) / 4 with SX = [-1, -1, 1, 1], SY = [-1, 1, 1, -1] and SZ = [-1, 1,
+ * -1, 1] (layout in control.h). With u = (tau_x + tau_y) / (4 a), v = (tau_x -
+ * tau_y) / (4 a) and w = tau_z / (4 k) the roll/pitch parts are [-u, -v, u, v]
+ * and the yaw parts [-w, w, -w, w], bit for bit: a sign flip is exact. */
 sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, const float tau_n_m[3],
                        sy_ctl_mix_out_t *out)
 {
@@ -526,7 +524,7 @@ sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
 sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
                             const float tau_n_m[3], sy_ctl_mix_out_t *out)
 {
-    float a, k, inv_a, inv_k, fmax, t, tx, ty, tz, span_rp, lam, hi, scale;
+    float a, k, inv_a, inv_k, fmax, t, tx, ty, tz, span_rp, lam, hi, scale, u, v, w;
     float rp[4], yw[4], f[4];
     int flags = 0, i;
 
@@ -564,25 +562,31 @@ sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
     /* 3. collective against roll/pitch: lower it if the top motor saturates;
      * if the bottom one would go negative, scale roll/pitch instead of raising
      * the thrust (rp is symmetric: max = -min = span_rp / 2). */
-    hi = 0.0f;
-    for (i = 0; i < 4; i++) {
-        rp[i] = 0.25f * (sy_mix_sx[i] * tx + sy_mix_sy[i] * ty) * inv_a;
-        yw[i] = 0.25f * sy_mix_sz[i] * tz * inv_k;
-        hi = sy_ctl_max(hi, rp[i]);
-    }
+    u = 0.25f * (tx + ty) * inv_a;
+    v = 0.25f * (tx - ty) * inv_a;
+    w = 0.25f * tz * inv_k;
+    hi = sy_ctl_max(fabsf(u), fabsf(v)); /* the top motor's roll/pitch part */
     if (t + hi > fmax) {
         t = fmax - hi;
         flags |= SY_MIX_COLLECTIVE_REDUCED;
     } else if (t - hi < 0.0f) {
         scale = t / hi;
-        for (i = 0; i < 4; i++) {
-            rp[i] *= scale;
-        }
+        u *= scale;
+        v *= scale;
         flags |= SY_MIX_TORQUE_SCALED;
     }
+    rp[0] = -u;
+    rp[1] = -v;
+    rp[2] = u;
+    rp[3] = v;
+    yw[0] = -w;
+    yw[1] = w;
+    yw[2] = -w;
+    yw[3] = w;
     /* 4. yaw last, from the headroom left: largest lam in [0, 1] with
      * 0 <= t + rp_i + lam yw_i <= f_max for every motor. */
     lam = 1.0f;
+    SY_UNROLL(4)
     for (i = 0; i < 4; i++) {
         const float base = t + rp[i];
         if (yw[i] > 0.0f && base + yw[i] > fmax) {
@@ -594,6 +598,7 @@ sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
     if (lam < 1.0f) {
         flags |= SY_MIX_YAW_SCALED;
     }
+    SY_UNROLL(4)
     for (i = 0; i < 4; i++) {
         const float d = rp[i] + lam * yw[i];
         f[i] = sy_ctl_min(sy_ctl_max(t + d, 0.0f), fmax); /* rounding guard only */
