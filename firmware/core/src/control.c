@@ -140,6 +140,8 @@ sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float 
                             const float a_d_m_s2[3], float mu_d_m_s2[3])
 {
     static const float zero[3] = {0.0f, 0.0f, 0.0f};
+    float mu[3];
+    sy_status_t status;
 
     if (params == NULL || r_m == NULL || v_m_s == NULL || r_d_m == NULL || v_d_m_s == NULL ||
         mu_d_m_s2 == NULL) {
@@ -153,32 +155,35 @@ sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float 
         sy_ctl_position_params_check(params) != SY_OK) {
         return SY_ERR_NONFINITE;
     }
-    return sy_ctl_position_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, mu_d_m_s2);
+    status = sy_ctl_position_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, mu);
+    if (status == SY_OK) {
+        mu_d_m_s2[0] = mu[0];
+        mu_d_m_s2[1] = mu[1];
+        mu_d_m_s2[2] = mu[2];
+    }
+    return status;
 }
 
 sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
                                  const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
                                  const float a_d_m_s2[3], float mu_d_m_s2[3])
 {
-    float e[6], mu[3];
+    float e[6];
     int i;
 
+    SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         e[i] = r_d_m[i] - r_m[i];
         e[i + 3] = v_d_m_s[i] - v_m_s[i];
     }
-    for (i = 0; i < 3; i++) { /* written out: -Os keeps the inner loop rolled */
+    SY_UNROLL(3)
+    for (i = 0; i < 3; i++) { /* rows written out too: -Os keeps loops rolled */
         const float *k = params->k[i];
-        mu[i] = a_d_m_s2[i] + k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3] + k[4] * e[4] +
-                k[5] * e[5];
+        mu_d_m_s2[i] = a_d_m_s2[i] + k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3] +
+                       k[4] * e[4] + k[5] * e[5];
     }
-    if (!sy_all_finite(mu, 3)) {
-        return SY_ERR_NONFINITE;
-    }
-    for (i = 0; i < 3; i++) {
-        mu_d_m_s2[i] = mu[i];
-    }
-    return SY_OK;
+    /* stored before the check, as the safety cores (safety_internal.h) */
+    return sy_all_finite(mu_d_m_s2, 3) ? SY_OK : SY_ERR_NONFINITE;
 }
 
 /* -------------------------------------------------------- desired attitude */
@@ -235,8 +240,10 @@ static void sy_ctl_quat_from_axes(sy_v3_t xb, sy_v3_t yb, sy_v3_t zb, float q[4]
 
 sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
 {
-    if (!isfinite(p->mass_kg) || !isfinite(p->gravity_m_s2) || !isfinite(p->tilt_max_rad) ||
-        !isfinite(p->min_vertical_force_n)) {
+    if (!(sy_nan_unless_finite(p->mass_kg) + sy_nan_unless_finite(p->gravity_m_s2) +
+              sy_nan_unless_finite(p->tilt_max_rad) +
+              sy_nan_unless_finite(p->min_vertical_force_n) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(p->mass_kg > 0.0f) || !(p->gravity_m_s2 > 0.0f) || !(p->tilt_max_rad > 0.0f) ||
@@ -279,7 +286,8 @@ sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
 
     /* f_d = m (mu - g), g = [0, 0, -gravity] */
     f = sy_v3_scale(sy_v3(mu.x, mu.y, mu.z + params->gravity_m_s2), params->mass_kg);
-    if (!sy_v3_isfinite(f)) {
+    if (!(sy_nan_unless_finite(f.x) + sy_nan_unless_finite(f.y) + sy_nan_unless_finite(f.z) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     /* 1. minimum vertical force */
@@ -291,7 +299,7 @@ sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
     horiz = sqrtf(f.x * f.x + f.y * f.y);
     sy_sincos(params->tilt_max_rad, &c, &s); /* table sin/cos: no newlib trig stack */
     horiz_max = f.z * (s / c);
-    if (!isfinite(horiz) || !isfinite(horiz_max)) {
+    if (!(sy_nan_unless_finite(horiz) + sy_nan_unless_finite(horiz_max) == 0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (horiz > horiz_max) {
@@ -339,6 +347,7 @@ static sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
         return SY_ERR_RANGE;
     }
     inv = 1.0f / sqrtf(n2);
+    SY_UNROLL(4)
     for (i = 0; i < 4; i++) {
         out[i] = q[i] * inv;
     }
@@ -471,7 +480,10 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
     /* eq. AttitudeIO */
     jw = sy_v3_mat_mul(&params->inertia_kg_m2[0][0], w);
     tau = sy_v3_add(sy_v3_mat_mul(&params->inertia_kg_m2[0][0], nu), sy_v3_cross(w, jw));
-    if (!sy_v3_isfinite(nu) || !sy_v3_isfinite(tau)) {
+    if (!(sy_nan_unless_finite(nu.x) + sy_nan_unless_finite(nu.y) + sy_nan_unless_finite(nu.z) +
+              sy_nan_unless_finite(tau.x) + sy_nan_unless_finite(tau.y) +
+              sy_nan_unless_finite(tau.z) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     sy_v3_store(tau, out->tau_n_m);
@@ -510,8 +522,9 @@ sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, cons
 
 sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
 {
-    if (!isfinite(params->arm_m) || !isfinite(params->thrust_to_torque_m) ||
-        !isfinite(params->thrust_max_n)) {
+    if (!(sy_nan_unless_finite(params->arm_m) + sy_nan_unless_finite(params->thrust_to_torque_m) +
+              sy_nan_unless_finite(params->thrust_max_n) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(params->arm_m > 0.0f) || !(params->thrust_to_torque_m > 0.0f) ||
@@ -546,7 +559,7 @@ sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
     inv_a = 1.0f / a; /* two divisions instead of ten */
     inv_k = 1.0f / k;
     span_rp = 0.5f * (fabsf(tx) + fabsf(ty)) * inv_a;
-    if (!isfinite(span_rp) || !isfinite(tz * inv_k)) {
+    if (!(sy_nan_unless_finite(span_rp) + sy_nan_unless_finite(tz * inv_k) == 0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (span_rp > fmax) {

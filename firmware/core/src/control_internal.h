@@ -37,6 +37,13 @@ SY_ALWAYS_INLINE int sy_all_finite(const float *x, int n)
     return acc == 0.0f;
 }
 
+/* 0 for finite x, NaN otherwise: a sum of these tested once replaces an
+ * isfinite test and branch per value (as in sy_all_finite). */
+SY_ALWAYS_INLINE float sy_nan_unless_finite(float x)
+{
+    return x - x;
+}
+
 /* The bit pattern of *x: compared as integers, two floats cost two pipelined
  * LDRs and an EOR on the M4 instead of two VLDRs, a VCMP and a VMRS. */
 SY_ALWAYS_INLINE uint32_t sy_f32_bits(const float *x)
@@ -83,7 +90,8 @@ SY_ALWAYS_INLINE sy_status_t sy_symmetric_check(const float *m, int n)
 
 /* SY_ERR_NONFINITE if K is not finite. */
 sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params);
-/* sy_ctl_position on checked parameters and finite inputs (a_d_m_s2 not NULL). */
+/* sy_ctl_position on checked parameters and finite inputs (a_d_m_s2 not NULL);
+ * writes mu_d_m_s2 also when it returns SY_ERR_NONFINITE (overflow). */
 sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
                                  const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
                                  const float a_d_m_s2[3], float mu_d_m_s2[3]);

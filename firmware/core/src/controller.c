@@ -168,6 +168,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
         return SY_ERR_RANGE;
     }
     /* The box is checked here too: the filter-off path does not call the QP. */
+    SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         if (!(p->mu_min_m_s2[i] <= p->mu_max_m_s2[i]) ||
             !(fabsf(p->mu_min_m_s2[i]) <= SY_QP_MAX_ABS) ||
@@ -358,6 +359,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
         float excess;
         s = SY_OK;
         work->flags |= SY_CONTROLLER_FILTER_OFF;
+        SY_UNROLL(3)
         for (i = 0; i < 3; i++) {
             float m = work->mu_d[i];
             if (m < p->mu_min_m_s2[i]) {
@@ -387,6 +389,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
         qp->a_cbf[k][2] = work->rows[k].a[2];
         qp->b_cbf[k] = work->rows[k].b;
     }
+    SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         qp->a_clf[i] = work->clf.a[i];
         qp->mu_d[i] = work->mu_d[i];
@@ -400,6 +403,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
     if (s < 0) {
         return s;
     }
+    SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         work->mu[i] = work->qp_result.mu[i];
     }
@@ -477,12 +481,14 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
 
     out->thrust_n = work->mix.thrust_n;
     out->thrust_cmd_n = work->target.thrust_n;
+    SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         out->tau_n_m[i] = work->mix.tau_n_m[i];
         out->tau_cmd_n_m[i] = work->attitude.tau_n_m[i];
         out->mu_m_s2[i] = work->mu[i];
         out->mu_d_m_s2[i] = work->mu_d[i];
     }
+    SY_UNROLL(4)
     for (i = 0; i < 4; i++) {
         out->motor_force_n[i] = work->mix.force_n[i];
         out->q_d[i] = work->target.q_d[i];
@@ -507,6 +513,7 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
     diag->dt_s = state->t_prev_s >= 0.0f ? in->t_s - state->t_prev_s : 0.0f;
     out->status = work->status;
 
+    SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         state->mu_prev_m_s2[i] = work->mu[i];
     }

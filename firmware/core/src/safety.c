@@ -29,8 +29,9 @@ sy_clf_params_t sy_clf_params_default(void)
 
 sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
 {
-    if (!isfinite(params->radius_m) || !isfinite(params->zeta) ||
-        !isfinite(params->omega_n_rad_s)) {
+    if (!(sy_nan_unless_finite(params->radius_m) + sy_nan_unless_finite(params->zeta) +
+              sy_nan_unless_finite(params->omega_n_rad_s) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(params->radius_m >= 0.0f) || !(params->zeta >= 1.0f) || !(params->omega_n_rad_s > 0.0f)) {
@@ -44,6 +45,7 @@ sy_status_t sy_cbf_row(const sy_cbf_params_t *params, const float r_m[3], const 
                        sy_cbf_row_t *row)
 {
     static const float zero[3] = {0.0f, 0.0f, 0.0f};
+    sy_cbf_row_t result;
     sy_status_t status;
 
     if (params == NULL || r_m == NULL || v_m_s == NULL || rc_m == NULL || vc_m_s == NULL ||
@@ -61,7 +63,11 @@ sy_status_t sy_cbf_row(const sy_cbf_params_t *params, const float r_m[3], const 
         !sy_all_finite(vc_m_s, 3) || !sy_all_finite(ac_m_s2, 3)) {
         return SY_ERR_NONFINITE;
     }
-    return sy_cbf_row_core(params, r_m, v_m_s, rc_m, vc_m_s, ac_m_s2, row);
+    status = sy_cbf_row_core(params, r_m, v_m_s, rc_m, vc_m_s, ac_m_s2, &result);
+    if (status >= 0) {
+        *row = result;
+    }
+    return status;
 }
 
 sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float r_m[3], const float v_m_s[3],
@@ -92,13 +98,14 @@ sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float r_m[3], c
     k1 = 2.0f * params->zeta * params->omega_n_rad_s;
     k0 = params->omega_n_rad_s * params->omega_n_rad_s;
     b = sy_v3_dot(u, ac) + curvature + k1 * rate + k0 * barrier;
-    if (!isfinite(b) || !isfinite(barrier) || !isfinite(rate)) {
-        return SY_ERR_NONFINITE; /* overflow from huge inputs */
-    }
-    sy_v3_store(u, row->a);
+    sy_v3_store(u, row->a); /* stored before the check: see safety_internal.h */
     row->b = b;
     row->barrier_m = barrier;
     row->barrier_rate_m_s = rate;
+    if (!(sy_nan_unless_finite(b) + sy_nan_unless_finite(barrier) + sy_nan_unless_finite(rate) ==
+          0.0f)) {
+        return SY_ERR_NONFINITE; /* overflow from huge inputs */
+    }
     return status;
 }
 
@@ -157,6 +164,7 @@ sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const 
                        sy_clf_row_t *row)
 {
     static const float zero[3] = {0.0f, 0.0f, 0.0f};
+    sy_clf_row_t result;
     sy_status_t status;
 
     if (params == NULL || r_m == NULL || v_m_s == NULL || r_d_m == NULL || v_d_m_s == NULL ||
@@ -174,7 +182,11 @@ sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const 
         !sy_all_finite(v_d_m_s, 3) || !sy_all_finite(a_d_m_s2, 3)) {
         return SY_ERR_NONFINITE;
     }
-    return sy_clf_row_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, row);
+    status = sy_clf_row_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, &result);
+    if (status >= 0) {
+        *row = result;
+    }
+    return status;
 }
 
 sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float r_m[3], const float v_m_s[3],
@@ -192,7 +204,8 @@ sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float r_m[3], c
     sy_v3_store(e_r, e);
     sy_v3_store(e_v, e + 3);
     value = 0.0f;
-    for (i = 0; i < 6; i++) { /* inner product written out: -Os keeps loops rolled */
+    SY_UNROLL(6)
+    for (i = 0; i < 6; i++) { /* inner product written out as well */
         const float *pi = params->p[i];
         const float s =
             pi[0] * e[0] + pi[1] * e[1] + pi[2] * e[2] + pi[3] * e[3] + pi[4] * e[4] + pi[5] * e[5];
@@ -203,11 +216,13 @@ sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float r_m[3], c
     g = sy_v3_load(pe + 3);
     b = -params->rate_per_s * value - 2.0f * sy_v3_dot(pe_r, e_v) - 2.0f * sy_v3_dot(g, a_d);
     g = sy_v3_scale(g, -2.0f);
-    if (!isfinite(b) || !isfinite(value) || !sy_v3_isfinite(g)) {
-        return SY_ERR_NONFINITE;
-    }
-    sy_v3_store(g, row->a);
+    sy_v3_store(g, row->a); /* stored before the check: see safety_internal.h */
     row->b = b;
     row->value = value;
+    if (!(sy_nan_unless_finite(b) + sy_nan_unless_finite(value) + sy_nan_unless_finite(g.x) +
+              sy_nan_unless_finite(g.y) + sy_nan_unless_finite(g.z) ==
+          0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
     return SY_OK;
 }

@@ -3,7 +3,10 @@
  * parameters and inputs once per step and then run the stages. Each public
  * entry point is "check, then the same core", so there is one implementation
  * of every rule. The cores still turn a non-finite result (overflow from huge
- * but finite inputs) into SY_ERR_NONFINITE. */
+ * but finite inputs) into SY_ERR_NONFINITE, but write *row before that check
+ * (the step's rows are scratch; the public entry points copy on success). A
+ * store after the check becomes an IT-predicated VSTR, which the emulated M4
+ * bench (unicorn with a memory-write hook) can leave in a corrupt IT state. */
 #ifndef SAFEYAW_SAFETY_INTERNAL_H
 #define SAFEYAW_SAFETY_INTERNAL_H
 
