@@ -245,7 +245,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
     for (k = 0; k < set->count; k++) {
         const float dx = set->position_m[k][0] - in->r_m[0];
         const float dy = set->position_m[k][1] - in->r_m[1];
-        float range;
+        float range, h;
 
         const sy_cbf_row_t *row = &work->rows[k];
         const float *mu = state->mu_prev_m_s2;
@@ -261,14 +261,12 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
             status = sy_ctrl_worse(status, s);
         }
         /* h_k(mu_prev) (sy_cbf_eval on checked values) */
-        work->h_prev[k] = row->b - (row->a[0] * mu[0] + row->a[1] * mu[1] + row->a[2] * mu[2]);
-        if (!isfinite(work->h_prev[k])) {
-            return SY_ERR_NONFINITE;
-        }
+        h = row->b - (row->a[0] * mu[0] + row->a[1] * mu[1] + row->a[2] * mu[2]);
         range = sqrtf(dx * dx + dy * dy);
-        if (!isfinite(range)) {
+        if (!(sy_nan_unless_finite(h) + sy_nan_unless_finite(range) == 0.0f)) {
             return SY_ERR_NONFINITE;
         }
+        work->h_prev[k] = h;
         if (range > SY_DISTANCE_MAX_M) {
             range = SY_DISTANCE_MAX_M;
             work->flags |= SY_CONTROLLER_PERCEPTION_CLAMPED;
@@ -276,7 +274,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
         }
         pin->r_m[k] = range;
         pin->theta_rad[k] = sy_atan2_fast(dy, dx);
-        pin->h[k] = work->h_prev[k];
+        pin->h[k] = h;
         pin->tau_s[k] = set->tau_s[k];
     }
     return status;
