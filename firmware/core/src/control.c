@@ -333,8 +333,9 @@ sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
 
 /* ------------------------------------------------------------ attitude law */
 
-/* Normalised copy of q; 0 if |q|^2 is outside (0.25, 4) or q is not finite. */
-static sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
+/* Normalised copy of q; 0 if |q|^2 is outside (0.25, 4) or q is not finite.
+ * Inlined: it runs twice per attitude step. */
+SY_ALWAYS_INLINE sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
 {
     float n2, inv;
     int i;
@@ -354,15 +355,14 @@ static sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
     return SY_OK;
 }
 
-sy_status_t sy_ctl_quat_error(const float q[4], const float q_d[4], float q_e[4])
+/* sy_ctl_quat_error without the NULL checks, inlined into the attitude law. */
+SY_ALWAYS_INLINE sy_status_t sy_ctl_quat_error_core(const float q[4], const float q_d[4],
+                                                    float q_e[4])
 {
     float a[4], b[4];
     sy_v3_t av, bv, ev;
     sy_status_t status;
 
-    if (q == NULL || q_d == NULL || q_e == NULL) {
-        return SY_ERR_NULL;
-    }
     status = sy_ctl_quat_normalise(q, a);
     if (status != SY_OK) {
         return status;
@@ -378,6 +378,14 @@ sy_status_t sy_ctl_quat_error(const float q[4], const float q_d[4], float q_e[4]
     q_e[0] = a[0] * b[0] - sy_v3_dot(av, bv);
     sy_v3_store(ev, q_e + 1);
     return SY_OK;
+}
+
+sy_status_t sy_ctl_quat_error(const float q[4], const float q_d[4], float q_e[4])
+{
+    if (q == NULL || q_d == NULL || q_e == NULL) {
+        return SY_ERR_NULL;
+    }
+    return sy_ctl_quat_error_core(q, q_d, q_e);
 }
 
 sy_status_t sy_symmetric_check_full(const float *m, int n)
@@ -467,7 +475,7 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
     float q_e[4];
     sy_v3_t n_e, nu, jw, tau;
     float sgn;
-    sy_status_t status = sy_ctl_quat_error(q, q_d, q_e);
+    sy_status_t status = sy_ctl_quat_error_core(q, q_d, q_e);
     if (status != SY_OK) {
         return status;
     }
