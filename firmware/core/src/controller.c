@@ -235,6 +235,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
 {
     const sy_obstacle_set_t *set = &in->obstacles;
     sy_perception_input_t *pin = &work->perception_in;
+    sy_qp_problem_t *qp = &work->qp_problem;
     sy_cbf_params_t cbf;
     sy_status_t status = SY_OK, s;
     int k;
@@ -242,6 +243,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
     cbf.zeta = p->cbf_zeta;
     cbf.omega_n_rad_s = p->cbf_omega_n_rad_s;
     pin->count = set->count;
+    qp->n_cbf = set->count;
     for (k = 0; k < set->count; k++) {
         const float dx = set->position_m[k][0] - in->r_m[0];
         const float dy = set->position_m[k][1] - in->r_m[1];
@@ -260,6 +262,11 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
             work->flags |= SY_CONTROLLER_CBF_DEGENERATE;
             status = sy_ctrl_worse(status, s);
         }
+        /* the QP's row k, written here while it is in registers */
+        qp->a_cbf[k][0] = row->a[0];
+        qp->a_cbf[k][1] = row->a[1];
+        qp->a_cbf[k][2] = row->a[2];
+        qp->b_cbf[k] = row->b;
         /* h_k(mu_prev) (sy_cbf_eval on checked values) */
         h = row->b - (row->a[0] * mu[0] + row->a[1] * mu[1] + row->a[2] * mu[2]);
         range = sqrtf(dx * dx + dy * dy);
@@ -341,7 +348,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
 {
     sy_qp_problem_t *qp = &work->qp_problem;
     sy_status_t s;
-    int k, i;
+    int i;
 
     s = sy_ctl_position_core(&p->position, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2,
                              work->mu_d);
@@ -380,13 +387,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
         }
         return s;
     }
-    qp->n_cbf = in->obstacles.count;
-    for (k = 0; k < qp->n_cbf; k++) {
-        qp->a_cbf[k][0] = work->rows[k].a[0];
-        qp->a_cbf[k][1] = work->rows[k].a[1];
-        qp->a_cbf[k][2] = work->rows[k].a[2];
-        qp->b_cbf[k] = work->rows[k].b;
-    }
+    /* n_cbf, a_cbf and b_cbf are filled by sy_ctrl_rows */
     SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         qp->a_clf[i] = work->clf.a[i];
@@ -448,7 +449,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t
 /* ---------------------------------------------------------------- commit */
 
 /* min_k h_k at the new mu, min h_k at mu_prev and min B_k. */
-static SY_CTRL_NOINLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n,
+SY_ALWAYS_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n,
                                             sy_controller_diag_t *diag)
 {
     float h_min = SY_CONTROLLER_NO_OBSTACLE, hp_min = SY_CONTROLLER_NO_OBSTACLE;
