@@ -152,9 +152,11 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
 {
     int i;
 
-    if (!isfinite(p->safety_factor) || !isfinite(p->uav_radius_m) || !isfinite(p->fixed_yaw_rad) ||
-        !isfinite(p->look_ahead_min_speed_m_s) ||
-        !(sy_ctrl_nan3(p->mu_min_m_s2) + sy_ctrl_nan3(p->mu_max_m_s2) == 0.0f)) {
+    if (!(sy_nan_unless_finite(p->safety_factor) + sy_nan_unless_finite(p->uav_radius_m) +
+              sy_nan_unless_finite(p->fixed_yaw_rad) +
+              sy_nan_unless_finite(p->look_ahead_min_speed_m_s) + sy_ctrl_nan3(p->mu_min_m_s2) +
+              sy_ctrl_nan3(p->mu_max_m_s2) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (p->yaw_method < SY_YAW_SAFETY_AWARE || p->yaw_method > SY_YAW_NEAREST ||
@@ -167,12 +169,12 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
         !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f)) {
         return SY_ERR_RANGE;
     }
-    /* The box is checked here too: the filter-off path does not call the QP. */
+    /* The box is checked here too: the filter-off path does not call the QP.
+     * -M <= mu_min <= mu_max <= M is |mu_min|, |mu_max| <= M with min <= max. */
     SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
-        if (!(p->mu_min_m_s2[i] <= p->mu_max_m_s2[i]) ||
-            !(fabsf(p->mu_min_m_s2[i]) <= SY_QP_MAX_ABS) ||
-            !(fabsf(p->mu_max_m_s2[i]) <= SY_QP_MAX_ABS)) {
+        if (!(p->mu_min_m_s2[i] <= p->mu_max_m_s2[i]) || !(p->mu_min_m_s2[i] >= -SY_QP_MAX_ABS) ||
+            !(p->mu_max_m_s2[i] <= SY_QP_MAX_ABS)) {
             return SY_ERR_RANGE;
         }
     }
@@ -450,7 +452,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t
 
 /* min_k h_k at the new mu, min h_k at mu_prev and min B_k. */
 SY_ALWAYS_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n,
-                                            sy_controller_diag_t *diag)
+                                     sy_controller_diag_t *diag)
 {
     float h_min = SY_CONTROLLER_NO_OBSTACLE, hp_min = SY_CONTROLLER_NO_OBSTACLE;
     float b_min = SY_CONTROLLER_NO_OBSTACLE;
