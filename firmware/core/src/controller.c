@@ -185,7 +185,6 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
                                                          const sy_controller_input_t *in)
 {
     const sy_obstacle_set_t *set = &in->obstacles;
-    int k;
 
     if (!(sy_ctrl_nan3(state->mu_prev_m_s2) + (state->psi_prev_rad - state->psi_prev_rad) +
               (state->t_prev_s - state->t_prev_s) ==
@@ -213,19 +212,40 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
     if (set->count < 0 || set->count > SY_MAX_OBSTACLES) {
         return SY_ERR_COUNT;
     }
-    for (k = 0; k < set->count; k++) {
-        if (!(sy_ctrl_nan3(set->position_m[k]) + sy_ctrl_nan3(set->velocity_mps[k]) +
-                  sy_ctrl_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
-                  (set->tau_s[k] - set->tau_s[k]) ==
-              0.0f)) {
-            return SY_ERR_NONFINITE;
-        }
-        if (!(set->radius_m[k] >= 0.0f && set->radius_m[k] <= SY_DISTANCE_MAX_M) ||
-            !(set->tau_s[k] >= 0.0f)) {
-            return SY_ERR_RANGE;
-        }
+    return SY_OK; /* each obstacle is checked in sy_ctrl_rows, with its row */
+}
+
+/* The input checks of obstacle k. Fused into the row loop, which loads the
+ * same values right after. */
+SY_ALWAYS_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set, int k)
+{
+    if (!(sy_ctrl_nan3(set->position_m[k]) + sy_ctrl_nan3(set->velocity_mps[k]) +
+              sy_ctrl_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
+              (set->tau_s[k] - set->tau_s[k]) ==
+          0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    if (!(set->radius_m[k] >= 0.0f && set->radius_m[k] <= SY_DISTANCE_MAX_M) ||
+        !(set->tau_s[k] >= 0.0f)) {
+        return SY_ERR_RANGE;
     }
     return SY_OK;
+}
+
+/* A row error at obstacle from - 1: the first input error among obstacles
+ * from.. wins, as if all inputs were checked before any row. */
+static sy_status_t sy_ctrl_rows_error(const sy_obstacle_set_t *set, int from, sy_status_t error)
+{
+    sy_status_t s;
+    int k;
+
+    for (k = from; k < set->count; k++) {
+        s = sy_ctrl_check_obstacle(set, k);
+        if (s != SY_OK) {
+            return s;
+        }
+    }
+    return error;
 }
 
 /* ------------------------------------------------ stage 1-3: rows, h, pois */
@@ -254,11 +274,15 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
         const sy_cbf_row_t *row = &work->rows[k];
         const float *mu = state->mu_prev_m_s2;
 
+        s = sy_ctrl_check_obstacle(set, k);
+        if (s != SY_OK) {
+            return s;
+        }
         cbf.radius_m = p->safety_factor * (set->radius_m[k] + p->uav_radius_m);
         s = sy_cbf_row_core(&cbf, in->r_m, in->v_m_s, set->position_m[k], set->velocity_mps[k],
                             set->accel_mps2[k], &work->rows[k]);
         if (s < 0) {
-            return s;
+            return sy_ctrl_rows_error(set, k + 1, s);
         }
         if (s != SY_OK) {
             work->flags |= SY_CONTROLLER_CBF_DEGENERATE;
@@ -273,7 +297,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
         h = row->b - (row->a[0] * mu[0] + row->a[1] * mu[1] + row->a[2] * mu[2]);
         range = sqrtf(dx * dx + dy * dy);
         if (!(sy_nan_unless_finite(h) + sy_nan_unless_finite(range) == 0.0f)) {
-            return SY_ERR_NONFINITE;
+            return sy_ctrl_rows_error(set, k + 1, SY_ERR_NONFINITE);
         }
         work->h_prev[k] = h;
         if (range > SY_DISTANCE_MAX_M) {
