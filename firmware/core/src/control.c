@@ -130,11 +130,6 @@ sy_status_t sy_ctl_lqr_gains(float q_pos, float q_vel, float r_acc, float k[3][6
 
 /* ----------------------------------------------------------- position law */
 
-sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params)
-{
-    return sy_all_finite(&params->k[0][0], 18) ? SY_OK : SY_ERR_NONFINITE;
-}
-
 sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float r_m[3],
                             const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
                             const float a_d_m_s2[3], float mu_d_m_s2[3])
@@ -236,21 +231,6 @@ static void sy_ctl_quat_from_axes(sy_v3_t xb, sy_v3_t yb, sy_v3_t zb, float q[4]
     q[1] = x * inv;
     q[2] = y * inv;
     q[3] = z * inv;
-}
-
-sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
-{
-    if (!(sy_nan_unless_finite(p->mass_kg) + sy_nan_unless_finite(p->gravity_m_s2) +
-              sy_nan_unless_finite(p->tilt_max_rad) +
-              sy_nan_unless_finite(p->min_vertical_force_n) ==
-          0.0f)) {
-        return SY_ERR_NONFINITE;
-    }
-    if (!(p->mass_kg > 0.0f) || !(p->gravity_m_s2 > 0.0f) || !(p->tilt_max_rad > 0.0f) ||
-        !(p->tilt_max_rad < 0.5f * SY_PI) || !(p->min_vertical_force_n > 0.0f)) {
-        return SY_ERR_RANGE;
-    }
-    return SY_OK;
 }
 
 sy_status_t sy_ctl_attitude_target(const sy_ctl_thrust_params_t *params, const float mu_m_s2[3],
@@ -526,20 +506,6 @@ sy_status_t sy_ctl_mix(const sy_ctl_mixer_params_t *params, float thrust_n, cons
         return SY_ERR_NONFINITE;
     }
     return sy_ctl_mix_core(params, thrust_n, tau_n_m, out);
-}
-
-sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
-{
-    if (!(sy_nan_unless_finite(params->arm_m) + sy_nan_unless_finite(params->thrust_to_torque_m) +
-              sy_nan_unless_finite(params->thrust_max_n) ==
-          0.0f)) {
-        return SY_ERR_NONFINITE;
-    }
-    if (!(params->arm_m > 0.0f) || !(params->thrust_to_torque_m > 0.0f) ||
-        !(params->thrust_max_n > 0.0f)) {
-        return SY_ERR_RANGE;
-    }
-    return SY_OK;
 }
 
 sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,

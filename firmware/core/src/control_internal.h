@@ -88,15 +88,32 @@ SY_ALWAYS_INLINE sy_status_t sy_symmetric_check(const float *m, int n)
     return diff == 0 ? SY_OK : sy_symmetric_check_full(m, n);
 }
 
-/* SY_ERR_NONFINITE if K is not finite. */
-sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params);
+/* SY_ERR_NONFINITE if K is not finite. The small parameter checks are
+ * inlined: the step runs each once, where a call costs a good part of it. */
+SY_ALWAYS_INLINE sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params)
+{
+    return sy_all_finite(&params->k[0][0], 18) ? SY_OK : SY_ERR_NONFINITE;
+}
 /* sy_ctl_position on checked parameters and finite inputs (a_d_m_s2 not NULL);
  * writes mu_d_m_s2 also when it returns SY_ERR_NONFINITE (overflow). */
 sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
                                  const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
                                  const float a_d_m_s2[3], float mu_d_m_s2[3]);
 /* The thrust-parameter checks of sy_ctl_attitude_target. */
-sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *params);
+SY_ALWAYS_INLINE sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
+{
+    if (!(sy_nan_unless_finite(p->mass_kg) + sy_nan_unless_finite(p->gravity_m_s2) +
+              sy_nan_unless_finite(p->tilt_max_rad) +
+              sy_nan_unless_finite(p->min_vertical_force_n) ==
+          0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    if (!(p->mass_kg > 0.0f) || !(p->gravity_m_s2 > 0.0f) || !(p->tilt_max_rad > 0.0f) ||
+        !(p->tilt_max_rad < 0.5f * SY_PI) || !(p->min_vertical_force_n > 0.0f)) {
+        return SY_ERR_RANGE;
+    }
+    return SY_OK;
+}
 /* sy_ctl_attitude_target on checked parameters, finite mu and |psi_d| <=
  * SY_MAX_ABS_ANGLE_RAD. */
 sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
@@ -111,7 +128,19 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
                                  const float w_d_rad_s[3], const float wdot_d_rad_s2[3],
                                  sy_ctl_attitude_out_t *out);
 /* The mixer-parameter checks of sy_ctl_mix. */
-sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params);
+SY_ALWAYS_INLINE sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
+{
+    if (!(sy_nan_unless_finite(params->arm_m) + sy_nan_unless_finite(params->thrust_to_torque_m) +
+              sy_nan_unless_finite(params->thrust_max_n) ==
+          0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    if (!(params->arm_m > 0.0f) || !(params->thrust_to_torque_m > 0.0f) ||
+        !(params->thrust_max_n > 0.0f)) {
+        return SY_ERR_RANGE;
+    }
+    return SY_OK;
+}
 /* sy_ctl_mix on checked parameters and finite thrust and torques. */
 sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
                             const float tau_n_m[3], sy_ctl_mix_out_t *out);

@@ -27,19 +27,6 @@ sy_clf_params_t sy_clf_params_default(void)
     return p;
 }
 
-sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
-{
-    if (!(sy_nan_unless_finite(params->radius_m) + sy_nan_unless_finite(params->zeta) +
-              sy_nan_unless_finite(params->omega_n_rad_s) ==
-          0.0f)) {
-        return SY_ERR_NONFINITE;
-    }
-    if (!(params->radius_m >= 0.0f) || !(params->zeta >= 1.0f) || !(params->omega_n_rad_s > 0.0f)) {
-        return SY_ERR_RANGE;
-    }
-    return SY_OK;
-}
-
 sy_status_t sy_cbf_row(const sy_cbf_params_t *params, const float r_m[3], const float v_m_s[3],
                        const float rc_m[3], const float vc_m_s[3], const float ac_m_s2[3],
                        sy_cbf_row_t *row)

@@ -16,8 +16,21 @@
 #include "safeyaw/safety.h"
 #include "safeyaw/vec3.h"
 
-/* SY_ERR_NONFINITE or SY_ERR_RANGE (R < 0, zeta < 1, omega_n <= 0), else SY_OK. */
-sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params);
+/* SY_ERR_NONFINITE or SY_ERR_RANGE (R < 0, zeta < 1, omega_n <= 0), else SY_OK.
+ * The small checks are inlined: the step runs each once, where a call costs
+ * a good part of the check. */
+SY_ALWAYS_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
+{
+    if (!(sy_nan_unless_finite(params->radius_m) + sy_nan_unless_finite(params->zeta) +
+              sy_nan_unless_finite(params->omega_n_rad_s) ==
+          0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    if (!(params->radius_m >= 0.0f) || !(params->zeta >= 1.0f) || !(params->omega_n_rad_s > 0.0f)) {
+        return SY_ERR_RANGE;
+    }
+    return SY_OK;
+}
 /* sy_cbf_row on checked parameters and finite inputs (ac_m_s2 not NULL).
  * Inlined: the step runs it once per obstacle, where the call (seven
  * pointers, three on the stack) and the gains k1, k0 would cost a fifth of
