@@ -135,7 +135,7 @@ sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float 
                             const float a_d_m_s2[3], float mu_d_m_s2[3])
 {
     static const float zero[3] = {0.0f, 0.0f, 0.0f};
-    float mu[3];
+    float e[6], mu[3];
     sy_status_t status;
 
     if (params == NULL || r_m == NULL || v_m_s == NULL || r_d_m == NULL || v_d_m_s == NULL ||
@@ -150,7 +150,8 @@ sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float 
         sy_ctl_position_params_check(params) != SY_OK) {
         return SY_ERR_NONFINITE;
     }
-    status = sy_ctl_position_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, mu);
+    sy_ctl_tracking_error(r_m, v_m_s, r_d_m, v_d_m_s, e);
+    status = sy_ctl_position_core(params, e, a_d_m_s2, mu);
     if (status == SY_OK) {
         mu_d_m_s2[0] = mu[0];
         mu_d_m_s2[1] = mu[1];
@@ -159,18 +160,11 @@ sy_status_t sy_ctl_position(const sy_ctl_position_params_t *params, const float 
     return status;
 }
 
-sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
-                                 const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
+sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float e[6],
                                  const float a_d_m_s2[3], float mu_d_m_s2[3])
 {
-    float e[6];
     int i;
 
-    SY_UNROLL(3)
-    for (i = 0; i < 3; i++) {
-        e[i] = r_d_m[i] - r_m[i];
-        e[i + 3] = v_d_m_s[i] - v_m_s[i];
-    }
     SY_UNROLL(3)
     for (i = 0; i < 3; i++) { /* rows written out too: -Os keeps loops rolled */
         const float *k = params->k[i];

@@ -94,10 +94,24 @@ SY_ALWAYS_INLINE sy_status_t sy_ctl_position_params_check(const sy_ctl_position_
 {
     return sy_all_finite(&params->k[0][0], 18) ? SY_OK : SY_ERR_NONFINITE;
 }
-/* sy_ctl_position on checked parameters and finite inputs (a_d_m_s2 not NULL);
- * writes mu_d_m_s2 also when it returns SY_ERR_NONFINITE (overflow). */
-sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float r_m[3],
-                                 const float v_m_s[3], const float r_d_m[3], const float v_d_m_s[3],
+/* e = [r_d - r; v_d - v], the tracking error of eq. LQR and of the CLF row:
+ * computed once per step for both cores. */
+SY_ALWAYS_INLINE void sy_ctl_tracking_error(const float r_m[3], const float v_m_s[3],
+                                            const float r_d_m[3], const float v_d_m_s[3],
+                                            float e[6])
+{
+    int i;
+    SY_UNROLL(3)
+    for (i = 0; i < 3; i++) {
+        e[i] = r_d_m[i] - r_m[i];
+        e[i + 3] = v_d_m_s[i] - v_m_s[i];
+    }
+}
+
+/* sy_ctl_position on checked parameters and the finite tracking error e
+ * (a_d_m_s2 not NULL); writes mu_d_m_s2 also when it returns
+ * SY_ERR_NONFINITE (overflow). */
+sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float e[6],
                                  const float a_d_m_s2[3], float mu_d_m_s2[3]);
 /* The thrust-parameter checks of sy_ctl_attitude_target. */
 SY_ALWAYS_INLINE sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)

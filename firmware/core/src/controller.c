@@ -373,16 +373,16 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
                                                    const sy_controller_input_t *in)
 {
     sy_qp_problem_t *qp = &work->qp_problem;
+    float e[6];
     sy_status_t s;
     int i;
 
-    s = sy_ctl_position_core(&p->position, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2,
-                             work->mu_d);
+    sy_ctl_tracking_error(in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, e);
+    s = sy_ctl_position_core(&p->position, e, in->a_d_m_s2, work->mu_d);
     if (s < 0) {
         return s;
     }
-    s = sy_clf_row_core(&p->clf, in->r_m, in->v_m_s, in->r_d_m, in->v_d_m_s, in->a_d_m_s2,
-                        &work->clf);
+    s = sy_clf_row_core(&p->clf, e, in->a_d_m_s2, &work->clf);
     if (s < 0) {
         return s;
     }

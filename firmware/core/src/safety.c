@@ -112,6 +112,7 @@ sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const 
                        sy_clf_row_t *row)
 {
     static const float zero[3] = {0.0f, 0.0f, 0.0f};
+    float e[6];
     sy_clf_row_t result;
     sy_status_t status;
 
@@ -130,27 +131,24 @@ sy_status_t sy_clf_row(const sy_clf_params_t *params, const float r_m[3], const 
         !sy_all_finite(v_d_m_s, 3) || !sy_all_finite(a_d_m_s2, 3)) {
         return SY_ERR_NONFINITE;
     }
-    status = sy_clf_row_core(params, r_m, v_m_s, r_d_m, v_d_m_s, a_d_m_s2, &result);
+    sy_ctl_tracking_error(r_m, v_m_s, r_d_m, v_d_m_s, e);
+    status = sy_clf_row_core(params, e, a_d_m_s2, &result);
     if (status >= 0) {
         *row = result;
     }
     return status;
 }
 
-sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float r_m[3], const float v_m_s[3],
-                            const float r_d_m[3], const float v_d_m_s[3], const float a_d_m_s2[3],
-                            sy_clf_row_t *row)
+sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float e[6],
+                            const float a_d_m_s2[3], sy_clf_row_t *row)
 {
     const sy_v3_t a_d = sy_v3_load(a_d_m_s2);
-    float e[6], pe[6];
-    sy_v3_t e_r, e_v, g, pe_r;
+    const sy_v3_t e_v = sy_v3_load(e + 3);
+    float pe[6];
+    sy_v3_t g, pe_r;
     float value, b;
     int i;
 
-    e_r = sy_v3_sub(sy_v3_load(r_d_m), sy_v3_load(r_m));
-    e_v = sy_v3_sub(sy_v3_load(v_d_m_s), sy_v3_load(v_m_s));
-    sy_v3_store(e_r, e);
-    sy_v3_store(e_v, e + 3);
     value = 0.0f;
     SY_UNROLL(6)
     for (i = 0; i < 6; i++) { /* inner product written out as well */

@@ -77,9 +77,9 @@ SY_ALWAYS_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, cons
 
 /* The P and rate checks of sy_clf_row. */
 sy_status_t sy_clf_params_check(const sy_clf_params_t *params);
-/* sy_clf_row on checked parameters and finite inputs (a_d_m_s2 not NULL). */
-sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float r_m[3], const float v_m_s[3],
-                            const float r_d_m[3], const float v_d_m_s[3], const float a_d_m_s2[3],
-                            sy_clf_row_t *row);
+/* sy_clf_row on checked parameters and the tracking error e
+ * (sy_ctl_tracking_error; a_d_m_s2 not NULL). */
+sy_status_t sy_clf_row_core(const sy_clf_params_t *params, const float e[6],
+                            const float a_d_m_s2[3], sy_clf_row_t *row);
 
 #endif /* SAFEYAW_SAFETY_INTERNAL_H */
