@@ -472,6 +472,32 @@ def test_c_errors_leave_outputs_and_state_untouched(which, path, value, expected
     assert bytes(ffi.buffer(state)) == state_before
 
 
+@pytest.mark.parametrize(
+    ("first", "second", "expected"),
+    [
+        ("position_m.0.0", ("radius_m.1", -0.1), Status.ERR_RANGE),  # input error of obstacle 1
+        ("position_m.0.0", ("tau_s.2", math.nan), Status.ERR_NONFINITE),
+        ("position_m.0.0", None, Status.ERR_NONFINITE),  # the row of obstacle 0 overflows
+        ("position_m.1.0", ("radius_m.0", -0.1), Status.ERR_RANGE),
+    ],
+)
+def test_c_obstacle_errors_in_order(first, second, expected):
+    """Each obstacle's input checks run inside the row loop; a row that overflows (finite but
+    huge position) is still reported only after every obstacle's inputs passed, as if all
+    inputs were checked first."""
+    params, state, work, inp, out = _c_inputs()
+    o = inp.obstacles
+    o.count = 3
+    for k in range(3):
+        o.position_m[k] = [1.0 + k, 0.5, 1.0]
+        o.radius_m[k] = 0.1
+    assert lib.sy_controller_step(params, state, work, inp, out) >= 0
+    _set(o, first, 3e38)
+    if second is not None:
+        _set(o, *second)
+    assert lib.sy_controller_step(params, state, work, inp, out) == expected
+
+
 def test_c_null_pointers():
     params, state, work, inp, out = _c_inputs()
     args = [params, state, work, inp, out]

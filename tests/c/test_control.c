@@ -83,6 +83,45 @@ static void test_clf_row(void)
     CHECK(sy_clf_row(&p, r, v, rd, vd, ad, &row) == SY_ERR_RANGE);
 }
 
+/* P and J: the bit-for-bit symmetric fast path and the general check. */
+static void test_symmetric_checks(void)
+{
+    const sy_clf_params_t p0 = sy_clf_params_default();
+    const sy_ctl_attitude_params_t a0 = sy_ctl_attitude_params_default();
+    const float r[3] = {0.3f, -0.2f, 1.0f}, v[3] = {0.1f, 0.4f, -0.3f};
+    const float rd[3] = {1.0f, 0.5f, 1.2f}, vd[3] = {0.0f, 0.2f, 0.0f};
+    const float q[4] = {1.0f, 0.0f, 0.0f, 0.0f}, w[3] = {0.0f, 0.0f, 0.0f};
+    sy_clf_params_t p = p0;
+    sy_ctl_attitude_params_t a = a0;
+    sy_clf_row_t row;
+    sy_ctl_attitude_out_t out;
+
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_OK);
+    p.p[3][0] *= 1.0f + 4.0e-6f; /* asymmetric, within 1e-5 of the largest entry (16) */
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_OK);
+    p.p[3][0] = p0.p[3][0] + 2.0e-4f; /* beyond it */
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_ERR_RANGE);
+    p = p0;
+    p.p[1][5] = -0.0f; /* +0 below: equal values, other bits (the general check) */
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_OK);
+    p.p[5][1] = NAN; /* lower triangle only */
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_ERR_NONFINITE);
+    p = p0;
+    p.p[2][5] = INFINITY; /* upper triangle */
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_ERR_NONFINITE);
+    p = p0;
+    p.p[5][5] = -1.0f;
+    CHECK(sy_clf_row(&p, r, v, rd, vd, NULL, &row) == SY_ERR_RANGE);
+
+    CHECK(sy_ctl_attitude(&a, q, w, q, NULL, NULL, &out) == SY_OK);
+    a.inertia_kg_m2[2][0] = 1.0e-10f; /* 3e-6 of J_zz: within the tolerance */
+    CHECK(sy_ctl_attitude(&a, q, w, q, NULL, NULL, &out) == SY_OK);
+    a.inertia_kg_m2[2][0] = 1.0e-9f;
+    CHECK(sy_ctl_attitude(&a, q, w, q, NULL, NULL, &out) == SY_ERR_RANGE);
+    a.inertia_kg_m2[2][0] = NAN;
+    CHECK(sy_ctl_attitude(&a, q, w, q, NULL, NULL, &out) == SY_ERR_NONFINITE);
+}
+
 static void test_lqr(void)
 {
     float k[3][6], p[6][6], rate;
@@ -176,6 +215,7 @@ int main(void)
     test_vec3();
     test_cbf_row();
     test_clf_row();
+    test_symmetric_checks();
     test_lqr();
     test_attitude_target();
     test_attitude();
