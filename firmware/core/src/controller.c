@@ -261,25 +261,29 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
     sy_cbf_params_t cbf;
     sy_status_t status = SY_OK, s;
     int k;
+    /* local copies: the compiler may keep them in registers across the loop's
+     * stores, which it cannot prove do not alias the inputs */
+    const float r[3] = {in->r_m[0], in->r_m[1], in->r_m[2]};
+    const float v[3] = {in->v_m_s[0], in->v_m_s[1], in->v_m_s[2]};
+    const float mu[3] = {state->mu_prev_m_s2[0], state->mu_prev_m_s2[1], state->mu_prev_m_s2[2]};
 
     cbf.zeta = p->cbf_zeta;
     cbf.omega_n_rad_s = p->cbf_omega_n_rad_s;
     pin->count = set->count;
     qp->n_cbf = set->count;
     for (k = 0; k < set->count; k++) {
-        const float dx = set->position_m[k][0] - in->r_m[0];
-        const float dy = set->position_m[k][1] - in->r_m[1];
+        const float dx = set->position_m[k][0] - r[0];
+        const float dy = set->position_m[k][1] - r[1];
         float range, h;
 
         const sy_cbf_row_t *row = &work->rows[k];
-        const float *mu = state->mu_prev_m_s2;
 
         s = sy_ctrl_check_obstacle(set, k);
         if (s != SY_OK) {
             return s;
         }
         cbf.radius_m = p->safety_factor * (set->radius_m[k] + p->uav_radius_m);
-        s = sy_cbf_row_core(&cbf, in->r_m, in->v_m_s, set->position_m[k], set->velocity_mps[k],
+        s = sy_cbf_row_core(&cbf, r, v, set->position_m[k], set->velocity_mps[k],
                             set->accel_mps2[k], &work->rows[k]);
         if (s < 0) {
             return sy_ctrl_rows_error(set, k + 1, s);
