@@ -574,7 +574,9 @@ static SY_CTRL_NOINLINE int sy_ctrl_yaw_done(const sy_controller_params_t *param
     if (params->yaw_method == SY_YAW_SAFETY_AWARE && s >= 0) {
         /* Defensive: a non-finite or out-of-range yaw from the search is an
          * error here, never wrapped (the wrap would be undefined) or flown. */
-        if (!isfinite(work->yaw.psi_d_rad) || !isfinite(work->yaw.gamma_max)) {
+        if (!(sy_nan_unless_finite(work->yaw.psi_d_rad) +
+                  sy_nan_unless_finite(work->yaw.gamma_max) ==
+              0.0f)) {
             s = SY_ERR_NONFINITE;
         } else if (!(fabsf(work->yaw.psi_d_rad) <= SY_MAX_ABS_ANGLE_RAD)) {
             s = SY_ERR_RANGE;
