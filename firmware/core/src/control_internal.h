@@ -94,6 +94,7 @@ SY_ALWAYS_INLINE sy_status_t sy_ctl_position_params_check(const sy_ctl_position_
 {
     return sy_all_finite(&params->k[0][0], 18) ? SY_OK : SY_ERR_NONFINITE;
 }
+
 /* e = [r_d - r; v_d - v], the tracking error of eq. LQR and of the CLF row:
  * computed once per step for both cores. */
 SY_ALWAYS_INLINE void sy_ctl_tracking_error(const float r_m[3], const float v_m_s[3],
@@ -113,6 +114,7 @@ SY_ALWAYS_INLINE void sy_ctl_tracking_error(const float r_m[3], const float v_m_
  * SY_ERR_NONFINITE (overflow). */
 sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const float e[6],
                                  const float a_d_m_s2[3], float mu_d_m_s2[3]);
+
 /* The thrust-parameter checks of sy_ctl_attitude_target. */
 SY_ALWAYS_INLINE sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
 {
@@ -128,6 +130,7 @@ SY_ALWAYS_INLINE sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_para
     }
     return SY_OK;
 }
+
 /* sy_ctl_attitude_target on checked parameters, finite mu and |psi_d| <=
  * SY_MAX_ABS_ANGLE_RAD. */
 sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
@@ -141,6 +144,7 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
                                  const float w_rad_s[3], const float q_d[4],
                                  const float w_d_rad_s[3], const float wdot_d_rad_s2[3],
                                  sy_ctl_attitude_out_t *out);
+
 /* The mixer-parameter checks of sy_ctl_mix. */
 SY_ALWAYS_INLINE sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
 {
@@ -155,6 +159,7 @@ SY_ALWAYS_INLINE sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params
     }
     return SY_OK;
 }
+
 /* sy_ctl_mix on checked parameters and finite thrust and torques. */
 sy_status_t sy_ctl_mix_core(const sy_ctl_mixer_params_t *params, float thrust_n,
                             const float tau_n_m[3], sy_ctl_mix_out_t *out);

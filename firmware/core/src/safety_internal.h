@@ -31,10 +31,10 @@ SY_ALWAYS_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
     }
     return SY_OK;
 }
+
 /* sy_cbf_row on checked parameters and finite inputs (ac_m_s2 not NULL).
  * Inlined: the step runs it once per obstacle, where the call (seven
- * pointers, three on the stack) and the gains k1, k0 would cost a fifth of
- * it again; in the step's loop the gains are computed once. */
+ * pointers, three on the stack) costs about a fifth of it again. */
 SY_ALWAYS_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float r_m[3],
                                              const float v_m_s[3], const float rc_m[3],
                                              const float vc_m_s[3], const float ac_m_s2[3],
@@ -64,7 +64,7 @@ SY_ALWAYS_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, cons
     k1 = 2.0f * params->zeta * params->omega_n_rad_s;
     k0 = params->omega_n_rad_s * params->omega_n_rad_s;
     b = sy_v3_dot(u, ac) + curvature + k1 * rate + k0 * barrier;
-    sy_v3_store(u, row->a); /* stored before the check: see safety_internal.h */
+    sy_v3_store(u, row->a); /* stored before the check: see the top of this file */
     row->b = b;
     row->barrier_m = barrier;
     row->barrier_rate_m_s = rate;
