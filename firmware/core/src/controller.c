@@ -232,8 +232,9 @@ SY_ALWAYS_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set
     return SY_OK;
 }
 
-/* A row error at obstacle from - 1: the first input error among obstacles
- * from.. wins, as if all inputs were checked before any row. */
+/* A row error at obstacle from - 1 is returned only if obstacles from .. N - 1
+ * pass their input checks: the same first error as checking all inputs
+ * before any row. */
 static sy_status_t sy_ctrl_rows_error(const sy_obstacle_set_t *set, int from, sy_status_t error)
 {
     sy_status_t s;
