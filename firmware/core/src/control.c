@@ -390,7 +390,7 @@ sy_status_t sy_ctl_attitude_params_check(const sy_ctl_attitude_params_t *p)
     float m2, m3;
     sy_status_t status;
 
-    if (!((p->k_q_per_s2 - p->k_q_per_s2) + (p->k_w_per_s - p->k_w_per_s) == 0.0f)) {
+    if (!(sy_nan_unless_finite(p->k_q_per_s2) + sy_nan_unless_finite(p->k_w_per_s) == 0.0f)) {
         return SY_ERR_NONFINITE;
     }
     status = sy_symmetric_check(&j[0][0], 3);
