@@ -303,3 +303,30 @@ def test_controller_table_smoke(bench):
     text = format_controller_table(rows, 1)
     assert "x371us" in text and "target (issue 3: N=2, safety-aware" in text
     assert ("MET" in text) or ("NOT MET" in text)
+
+
+def test_counted_runs_compute_what_plain_runs_compute(bench):
+    """The counting and flash hooks must not change the emulated results. unicorn's memory
+    hooks have broken predicated (IT-block) loads and stores here: 21 of 120 controller-step
+    runs once differed with the flash hook on. Every bench table now checks each counted
+    run against a plain one; this test covers the three entry points over their cases."""
+    from safeyaw.bench.controller import M4Controller
+    from safeyaw.bench.perception import random_case
+    from safeyaw.bench.qp import M4QP
+    from safeyaw.bench_qp import make_problems
+
+    ctl = M4Controller(bench.emu)
+    for case in _controller_cases():
+        _, counted, _ = ctl.run(case, count=True, flash=True)
+        _, plain, _ = ctl.run(case, count=False)
+        assert counted == plain, case
+    qp = M4QP(bench.emu)
+    for problem in make_problems("scenario", 40, seed=31):
+        status, counted, _ = qp.run(problem, count=True, flash=True)
+        plain_status, plain, _ = qp.run(problem, count=False)
+        assert (status, counted.tobytes()) == (plain_status, plain.tobytes())
+    rng = np.random.default_rng(41)
+    for n in (1, 2, 10, 32):
+        for inc in (9.0, 3.0):
+            case = random_case(rng, n, inc)
+            assert bench.run(case, count=True, flash=True)[0] == bench.run(case, count=False)[0]

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from safeyaw.bench.m4 import M4Emulator, RunResult
-from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, PAPER_US, read_abi
+from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, PAPER_US, check_same_as_plain, read_abi
 
 MAX_OBSTACLES = 32
 _K = MAX_OBSTACLES
@@ -293,7 +293,8 @@ def run_controller_table(
             cyc, cyw, its, degraded = [], [], [], 0
             for b in base:
                 case = replace(b, yaw_method=value)
-                out, _, res = bench.run(case, flash=True)
+                out, raw, res = bench.run(case, flash=True)
+                check_same_as_plain(raw, bench.run(case, count=False)[1], case)
                 if out.status < 0:
                     raise RuntimeError(f"sy_controller_step returned {out.status} (N={n})")
                 degraded += int(out.status > 0)

@@ -129,6 +129,17 @@ class M4Perception:
         return out, (result if count else None)
 
 
+def check_same_as_plain(counted: object, plain: object, case: object) -> None:
+    """The counting hooks must not change what the emulated code computes: unicorn's
+    memory hooks have been seen to break predicated (IT-block) loads and stores. A counted
+    run whose outputs differ from a run without hooks measured another execution."""
+    if counted != plain:
+        raise RuntimeError(
+            f"the counted emulation diverged from the run without hooks ({counted} != "
+            f"{plain}) for {case}: its cycle figures would be of another execution"
+        )
+
+
 def host_step(case: PerceptionCase) -> PerceptionOutput:
     """The same step through the host build of the C core (cffi)."""
     from safeyaw.core import ffi, lib
@@ -222,6 +233,7 @@ def run_table(
                 case = random_case(rng, n, inc)
                 cache = FlashModel()
                 out, res = bench.run(case, flash=cache)
+                check_same_as_plain(out, bench.run(case, count=False)[0], case)
                 if k == 0:
                     warm = bench.run(case, flash=cache)[1].cycles_wait
                 if out.status < 0:

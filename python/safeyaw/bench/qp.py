@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safeyaw.bench.m4 import M4Emulator, RunResult
-from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, read_abi
+from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, check_same_as_plain, read_abi
 
 NS = (2, 10, 20, 30)
 #: Issue 3 section 4: emulated cycles per solve, N -> target.
@@ -77,6 +77,8 @@ def run_qp_table(bench: M4QP, ns=NS, problems: int = 20, seed: int = 7) -> list[
         cyc, cyw, its, infeasible = [], [], [], 0
         for rec in probs:
             status, out, res = bench.run(rec, flash=True)
+            plain_status, plain_out, _ = bench.run(rec, count=False)
+            check_same_as_plain((status, out.tobytes()), (plain_status, plain_out.tobytes()), rec)
             if status < 0:
                 raise RuntimeError(f"sy_qp_solve returned {status} (N={n})")
             infeasible += int(status == 1)
@@ -118,6 +120,8 @@ def run_qp_worst(bench: M4QP, problems: int = 60, seed: int = 7) -> QPWorst:
     cyc, worst, infeasible = [], None, 0
     for rec in probs:
         status, out, res = bench.run(rec)
+        plain_status, plain_out, _ = bench.run(rec, count=False)
+        check_same_as_plain((status, out.tobytes()), (plain_status, plain_out.tobytes()), rec)
         if status < 0:
             raise RuntimeError(f"sy_qp_solve returned {status} (N={int(rec['n_cbf'])})")
         infeasible += int(status == 1)
