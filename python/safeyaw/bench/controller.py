@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from safeyaw.bench.m4 import M4Emulator, RunResult
-from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, PAPER_US, check_same_as_plain, read_abi
+from safeyaw.bench.m4 import M4Emulator, RunResult, check_same_as_plain
+from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, PAPER_US, read_abi
 
 MAX_OBSTACLES = 32
 _K = MAX_OBSTACLES

@@ -72,6 +72,17 @@ MAX_INSTRUCTIONS = 50_000_000
 _CORE_REGS = [UC_ARM_REG_R0 + i for i in range(13)] + [UC_ARM_REG_SP, UC_ARM_REG_LR, UC_ARM_REG_PC]
 
 
+def check_same_as_plain(counted: object, plain: object, case: object) -> None:
+    """The counting hooks must not change what the emulated code computes: unicorn's
+    memory hooks have been seen to break predicated (IT-block) loads and stores. A counted
+    run whose outputs differ from a run without hooks measured another execution."""
+    if counted != plain:
+        raise RuntimeError(
+            f"the counted emulation diverged from the run without hooks ({counted} != "
+            f"{plain}) for {case}: its cycle figures would be of another execution"
+        )
+
+
 @dataclass
 class RunResult:
     """One emulated call. ``stats.cycles`` is the zero-wait estimate; with the flash model

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safeyaw.bench.m4 import M4Emulator, RunResult
+from safeyaw.bench.m4 import M4Emulator, RunResult, check_same_as_plain
 from safeyaw.bench.timing import FlashModel
 
 MAX_POIS = 32
@@ -127,17 +127,6 @@ class M4Perception:
         self.emu.call("bench_perception_collect", count=False)
         out = PerceptionOutput(*_OUT.unpack(self.emu.read("bench_perception_out")))
         return out, (result if count else None)
-
-
-def check_same_as_plain(counted: object, plain: object, case: object) -> None:
-    """The counting hooks must not change what the emulated code computes: unicorn's
-    memory hooks have been seen to break predicated (IT-block) loads and stores. A counted
-    run whose outputs differ from a run without hooks measured another execution."""
-    if counted != plain:
-        raise RuntimeError(
-            f"the counted emulation diverged from the run without hooks ({counted} != "
-            f"{plain}) for {case}: its cycle figures would be of another execution"
-        )
 
 
 def host_step(case: PerceptionCase) -> PerceptionOutput:

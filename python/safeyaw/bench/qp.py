@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safeyaw.bench.m4 import M4Emulator, RunResult
-from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, check_same_as_plain, read_abi
+from safeyaw.bench.m4 import M4Emulator, RunResult, check_same_as_plain
+from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, read_abi
 
 NS = (2, 10, 20, 30)
 #: Issue 3 section 4: emulated cycles per solve, N -> target.
