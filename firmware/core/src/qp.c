@@ -158,6 +158,22 @@ QP_INLINE float qp_clamp(float x, float lo, float hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
+/* 1 if CBF row a (slack = b - a . mu_d, size = |b| + |a . mu_d|) is violated
+ * everywhere in the box beyond the rounding of its terms: the minimum over the
+ * box of a . (mu - mu_d), taken per coordinate, exceeds the slack. */
+static int qp_box_infeasible(const sy_qp_problem_t *p, const float *a, float slack, float size)
+{
+    float lowest = 0.0f;
+    int j;
+    for (j = 0; j < 3; j++) {
+        const float lo = a[j] * (p->mu_min[j] - p->mu_d[j]);
+        const float hi = a[j] * (p->mu_max[j] - p->mu_d[j]);
+        lowest += lo < hi ? lo : hi;
+        size += fabsf(lo) + fabsf(hi);
+    }
+    return lowest - slack > SY_QP_TOL_BOX * size;
+}
+
 /* The fixed rows of a phase (0 CLF, 1-3 upper box, 4-6 lower box, 7 delta):
  * the CLF row and delta >= 0 only in the main phases (clf = 1); sfix = 0 marks
  * a row unused. The CLF row g . x <= b_clf, g = (a_clf, -1), has unit row
@@ -496,6 +512,10 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
      * violation is at the rounding level of u (no usable Farkas certificate). */
     unsigned long long skip = 0ULL;
     int stall = 0; /* iterations since u last moved beyond rounding */
+    /* Unused columns of R (see the solve below): rinv = 0, finite entries
+     * (zeros here, then values of earlier working sets). */
+    w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
+    w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
     if (warm) {
         qp_warm(w, p);
     } else {
@@ -503,12 +523,6 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
     }
     for (j = 0; j < 4; j++) {
         w->u[j] = 0.0f;
-    }
-    /* Unused columns of R (see the solve below): rinv = 0, finite entries
-     * (zeros here, then values of earlier working sets). */
-    if (!warm) {
-        w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
-        w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
     }
     for (j = 0; j < 4; j++) { /* (a select, not a memset call) */
         w->rinv[j] = j < w->n_act ? w->rinv[j] : 0.0f;
@@ -797,8 +811,9 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
 {
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
-    int null_violated = 0, fast, rows_ok = 1;
+    int null_violated = 0, fast, box_row = -1;
     float mu[3], md0, md1, md2;
+    float norm2_sum = 0.0f, b_sum = 0.0f, c_min = FLT_MAX, outside = 0.0f;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -809,81 +824,120 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         return st != SY_OK ? st : SY_ERR_RANGE;
     }
     n = problem->n_cbf;
-    /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
-     * (cost 0). Exact comparisons in the problem's own units. */
-    {
-        const float *md = problem->mu_d;
-        fast = problem->a_clf[0] * md[0] + problem->a_clf[1] * md[1] + problem->a_clf[2] * md[2] <=
-               problem->b_clf;
-        for (j = 0; j < 3; j++) {
-            fast &= md[j] >= problem->mu_min[j] && md[j] <= problem->mu_max[j];
-        }
-    }
-    /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d
-     * (mu_d in registers: the stores to work could alias the problem). */
     md0 = problem->mu_d[0];
     md1 = problem->mu_d[1];
     md2 = problem->mu_d[2];
+    /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
+     * (cost 0). Exact comparisons in the problem's own units. outside: the
+     * distance from mu_d to the box, squared. */
+    fast = problem->a_clf[0] * md0 + problem->a_clf[1] * md1 + problem->a_clf[2] * md2 <=
+           problem->b_clf;
+    for (j = 0; j < 3; j++) {
+        const float md = problem->mu_d[j];
+        const float gap = md < problem->mu_min[j]   ? problem->mu_min[j] - md
+                          : md > problem->mu_max[j] ? md - problem->mu_max[j]
+                                                    : 0.0f;
+        outside += gap * gap;
+    }
+    fast &= outside == 0.0f;
+    outside = sqrtf(outside);
+    /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d
+     * (mu_d in registers: the stores to work could alias the problem). A row
+     * with c_k < outside may be violated everywhere in the box (min over the
+     * box of n_k . (mu - mu_d) >= -outside... only then): box_row is the first
+     * row that is, beyond rounding. */
     for (k = 0; k < n; k++) {
         const float *a = problem->a_cbf[k];
-        const float b = problem->b_cbf[k];
-        const float norm2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-        const float dot = a[0] * md0 + a[1] * md1 + a[2] * md2;
-        /* norm2 <= 1e12 implies every |A_kj| <= 1e6 and fails for NaN and inf;
-         * a row with 1e12 < norm2 <= 3e12 is left to qp_validate. */
-        rows_ok &= (norm2 <= SY_QP_MAX_ABS * SY_QP_MAX_ABS) & (fabsf(b) <= SY_QP_MAX_ABS);
+        const float a0 = a[0], a1 = a[1], a2 = a[2], b = problem->b_cbf[k];
+        const float norm2 = a0 * a0 + a1 * a1 + a2 * a2;
+        const float dot = a0 * md0 + a1 * md1 + a2 * md2;
+        /* Range checks as sums: every norm2 <= sum <= 1e12 implies every
+         * |A_kj| <= 1e6; NaN and inf fail them too (then qp_validate). */
+        norm2_sum += norm2;
+        b_sum += fabsf(b);
         /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
-        if (norm2 < 4.0e-18f && fabsf(a[0]) < SY_QP_NULL_ROW && fabsf(a[1]) < SY_QP_NULL_ROW &&
-            fabsf(a[2]) < SY_QP_NULL_ROW) {
+        if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
+            fabsf(a2) < SY_QP_NULL_ROW) {
             work->inv[k] = 0.0f;
             work->c[k] = FLT_MAX;
             null_violated |= b < 0.0f;
         } else {
             /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
             const float inv = 1.0f / sqrtf(norm2);
-            const float c = (b - dot) * inv;
+            const float c = (b - dot) * inv; /* >= 0 iff dot <= b */
             work->inv[k] = inv;
             work->c[k] = c;
-            fast &= dot <= b;
+            c_min = c < c_min ? c : c_min;
+            if (c < outside && box_row < 0 &&
+                qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
+                box_row = k;
+            }
         }
     }
     work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
-    if (!rows_ok) {
+    if (!(norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS)) {
         st = qp_validate(problem, settings);
         if (st != SY_OK) {
             return st;
         }
     }
-    if (fast && !null_violated) {
-        work->n_act = 0;
-        qp_fill(work, problem, problem->mu_d, 0, result);
+    if (fast && c_min >= 0.0f && !null_violated) {
+        /* max_k (A_k mu_d - b_k)/|A_k| = -min c_k; results cleared as in qp_fill. */
+        for (k = 0; k < n; k++) {
+            result->lambda_cbf[k] = 0.0f;
+            result->active_cbf[k] = 0;
+        }
+        for (j = 0; j < 3; j++) {
+            result->mu[j] = problem->mu_d[j];
+            result->mu_qp[j] = 0.0f;
+            result->lambda_box[j] = 0.0f;
+            result->lambda_box[j + 3] = 0.0f;
+        }
         result->delta = 0.0f;
         result->cbf_relax = 0.0f;
+        result->cbf_violation = c_min < FLT_MAX ? -c_min : 0.0f;
+        result->lambda_clf = 0.0f;
         result->status = SY_OK;
         result->phase = 0;
         result->iterations = 0;
+        result->n_active_cbf = 0;
+        result->clf_active = 0;
+        work->n_act = 0;
         return SY_OK;
     }
 
-    qp_setup_main(work, problem, 0.0f, 1);
-    st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
-    total = it;
-    if (st != SY_QP_INFEASIBLE && !null_violated) {
-        qp_mu_from_u(work, problem, mu);
-        qp_fill(work, problem, mu, 1, result);
-        result->cbf_relax = 0.0f;
-        result->status = st;
-        result->phase = 0;
-        result->iterations = total;
-        return st;
+    /* The direct solve, unless the problem is infeasible on its face (a
+     * constant row 0 <= b_k < 0, or a row violated everywhere in the box). */
+    work->extra = -1;
+    work->n_act = 0;
+    if (box_row >= 0) {
+        /* Phase 1 starts from the row and the box corner that certify it. */
+        work->act[work->n_act++] = box_row;
+        for (j = 0; j < 3; j++) {
+            const float a = problem->a_cbf[box_row][j];
+            if (a != 0.0f) {
+                work->act[work->n_act++] = a > 0.0f ? ROW_LOWER(n, j) : ROW_UPPER(n, j);
+            }
+        }
+    }
+    if (!null_violated && box_row < 0) {
+        qp_setup_main(work, problem, 0.0f, 1);
+        st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
+        total = it;
+        if (st != SY_QP_INFEASIBLE) {
+            qp_mu_from_u(work, problem, mu);
+            qp_fill(work, problem, mu, 1, result);
+            result->cbf_relax = 0.0f;
+            result->status = st;
+            result->phase = 0;
+            result->iterations = total;
+            return st;
+        }
     }
 
     /* Fallback, phase 1: least uniform violation inside the box, warm started
      * from the rows that certified infeasibility (the working set and the row
      * that could not enter it: phase 1 adds that row first otherwise). */
-    if (st != SY_QP_INFEASIBLE) {
-        work->extra = -1;
-    }
     {
         float reach = 0.0f, lift, t1, relax, viol, size;
         float mu1[3];

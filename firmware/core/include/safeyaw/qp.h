@@ -91,6 +91,7 @@
 #define SY_QP_TOL_REL   (8.0f * FLT_EPSILON)   /* primal violation and dual sign */
 #define SY_QP_TOL_DEP   (256.0f * FLT_EPSILON) /* residual of a dependent unit row */
 #define SY_QP_TOL_NOISE (8.0f * FLT_EPSILON)   /* rounding level of a Farkas certificate */
+#define SY_QP_TOL_BOX   (64.0f * FLT_EPSILON)  /* a row violated in all the box, relative */
 #define SY_QP_MAX_STALL 8                      /* iterations with u fixed before anti-cycling */
 #define SY_QP_TOL_ABS   (1024.0f * FLT_MIN)    /* absolute floor of every test */
 #define SY_QP_RELAX_REL                                                                            \
