@@ -2,6 +2,7 @@
 #include <float.h>
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 #include "check.h"
 #include "safeyaw/qp.h"
@@ -250,6 +251,58 @@ static void test_batch(void)
     CHECK_NEAR(res[2].mu[0], 2.0f, 1e-6);
 }
 
+/* The result does not depend on what the workspace held before: zeroed, all
+ * bits set (NaN patterns) and left over from another problem (its row scales
+ * from other weights) give the same
+ * bytes. Covers the direct solve, the CLF slack, a row violated everywhere in
+ * the box with unequal weights (the direct solve is skipped) and a violated
+ * constant row. */
+static void test_workspace_history(void)
+{
+    sy_qp_problem_t probs[4];
+    sy_qp_settings_t s = sy_qp_settings_default();
+    int i, fill;
+    for (i = 0; i < 4; i++) {
+        probs[i] = base_problem();
+        probs[i].h_diag[1] = 4.0f;
+        probs[i].h_diag[2] = 9.0f;
+        probs[i].mu_d[0] = 1.0f;
+        probs[i].mu_d[1] = -2.0f;
+        add_row(&probs[i], 0.6f, 0.8f, 0.0f, -1.0f);
+    }
+    probs[1].a_clf[0] = 1.0f;
+    probs[1].b_clf = -3.0f;
+    add_row(&probs[2], 1.0f, 0.0f, 0.0f, -10.0f); /* mu_0 <= -10, box mu_0 >= -5 */
+    probs[2].a_clf[1] = 1.0f;
+    probs[2].b_clf = -4.0f;
+    add_row(&probs[3], 0.0f, 0.0f, 0.0f, -1.0f); /* 0 <= -1 */
+    for (i = 0; i < 4; i++) {
+        sy_qp_result_t ref, r;
+        sy_status_t st_ref, st;
+        memset(&work, 0, sizeof work);
+        memset(&ref, 0, sizeof ref);
+        st_ref = sy_qp_solve(&probs[i], &s, &work, &ref);
+        CHECK(st_ref == (i < 2 ? SY_OK : SY_QP_INFEASIBLE));
+        for (fill = 0; fill < 2; fill++) {
+            if (fill == 0) {
+                memset(&work, 0xff, sizeof work);
+            } else { /* the same rows, other weights, feasible: a direct solve */
+                sy_qp_problem_t other = probs[i];
+                sy_qp_result_t r_other;
+                other.h_diag[0] = 9.0f;
+                other.h_diag[2] = 1.0f;
+                other.mu_d[0] = 2.0f;
+                other.mu_min[0] = -20.0f;
+                other.b_cbf[other.n_cbf - 1] = i == 3 ? 1.0f : other.b_cbf[other.n_cbf - 1];
+                CHECK(sy_qp_solve(&other, &s, &work, &r_other) == SY_OK && r_other.iterations > 0);
+            }
+            memset(&r, 0, sizeof r);
+            st = sy_qp_solve(&probs[i], &s, &work, &r);
+            CHECK(st == st_ref && memcmp(&r, &ref, sizeof r) == 0);
+        }
+    }
+}
+
 int main(void)
 {
     test_unconstrained();
@@ -262,5 +315,6 @@ int main(void)
     test_iteration_limit();
     test_invalid_inputs();
     test_batch();
+    test_workspace_history();
     return check_report("test_qp");
 }

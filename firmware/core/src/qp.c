@@ -330,8 +330,10 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
     return sqrtf(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3);
 }
 
-/* Append column k of R and Q from the residual of a row (k = current size). */
-static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho)
+/* Append column k of R and Q from the residual of a row (k = current size),
+ * and entry k of y = R^-T d_W for its right-hand side d: forward substitution
+ * leaves the entries before k as they are. */
+static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho, float d)
 {
     int i, j;
     float inv;
@@ -344,9 +346,11 @@ static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, f
     }
     for (i = 0; i < k; i++) {
         w->r[i][k] = rc[i];
+        d -= rc[i] * w->y[i];
     }
     w->r[k][k] = rho;
     w->rinv[k] = inv; /* the triangular solves multiply: no division per pass */
+    w->y[k] = d * inv;
 }
 
 /* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
@@ -355,7 +359,7 @@ static void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const fl
 {
     const int n = w->n_act;
     int j;
-    qp_qr_put(w, n, v, rc, rho);
+    qp_qr_put(w, n, v, rc, rho, dr);
     for (j = 0; j < 4; j++) {
         w->am[n][j] = m[j];
     }
@@ -380,9 +384,10 @@ static void qp_remove(sy_qp_work_t *w, int pos)
             w->am[k][j] = w->am[k + 1][j];
         }
         rho = qp_orth(w, k, w->am[k], v, rc);
-        qp_qr_put(w, k, v, rc, rho);
+        qp_qr_put(w, k, v, rc, rho, w->dw[k]);
     }
-    w->rinv[w->n_act] = 0.0f; /* the unused column stays finite */
+    w->rinv[w->n_act] = 0.0f; /* the unused column gives y = lam* = 0 */
+    w->y[w->n_act] = 0.0f;
 }
 
 /* Warm start: the rows of w->act, then w->extra (if >= 0), that exist in the
@@ -507,7 +512,10 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
 {
     int iter = 0;
     int j;
-    float unorm = 0.0f;
+    float uu = 0.0f; /* |u|^2 = |y|^2 (Q has orthonormal columns) */
+    /* u = Q y over the first u_cols columns; -1: u is not of that form (after
+     * a warm start or a removal) and is rebuilt at the next iterate. */
+    int u_cols;
     /* Rows set aside while the working set is unchanged: dependent rows whose
      * violation is at the rounding level of u (no usable Farkas certificate). */
     unsigned long long skip = 0ULL;
@@ -516,6 +524,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
      * (zeros here, then values of earlier working sets). */
     w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
     w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
+    w->y[0] = w->y[1] = w->y[2] = w->y[3] = 0.0f;
     if (warm) {
         qp_warm(w, p);
     } else {
@@ -527,6 +536,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
     for (j = 0; j < 4; j++) { /* (a select, not a memset call) */
         w->rinv[j] = j < w->n_act ? w->rinv[j] : 0.0f;
     }
+    u_cols = w->n_act > 0 ? -1 : 0;
     for (;;) {
         int n = w->n_act;
         int k, i;
@@ -534,28 +544,20 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         float alpha = 1.0f;
         float scale = 0.0f;
         float tol;
-        /* Equality-constrained problem on W: R^T y = d_W, R lam* = -y, u = Q y.
-         * From 2 rows on written out for 4 columns: those from n on have rinv = 0
-         * and finite entries, so they give y = lam* = 0 and add exact zeros. */
+        /* Equality-constrained problem on W: R^T y = d_W (y kept by qp_qr_put),
+         * R lam* = -y, u = Q y. From 2 rows on written out for 4 columns: those
+         * from n on have y = rinv = 0 and finite entries, so lam* = 0 there. */
         if (n <= 1) {
-            w->y[0] = n ? w->dw[0] * w->rinv[0] : 0.0f;
             w->lam_star[0] = -w->y[0] * w->rinv[0];
             scale = fabsf(w->lam_star[0]);
         } else {
             float (*const r)[4] = w->r;
-            const float *ri = w->rinv, *d = w->dw;
-            const float y0 = d[0] * ri[0];
-            const float y1 = (d[1] - r[0][1] * y0) * ri[1];
-            const float y2 = (d[2] - r[0][2] * y0 - r[1][2] * y1) * ri[2];
-            const float y3 = (d[3] - r[0][3] * y0 - r[1][3] * y1 - r[2][3] * y2) * ri[3];
+            const float *ri = w->rinv;
+            const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
             const float l3 = -y3 * ri[3];
             const float l2 = (-y2 - r[2][3] * l3) * ri[2];
             const float l1 = (-y1 - r[1][2] * l2 - r[1][3] * l3) * ri[1];
             const float l0 = (-y0 - r[0][1] * l1 - r[0][2] * l2 - r[0][3] * l3) * ri[0];
-            w->y[0] = y0;
-            w->y[1] = y1;
-            w->y[2] = y2;
-            w->y[3] = y3;
             w->lam_star[0] = l0;
             w->lam_star[1] = l1;
             w->lam_star[2] = l2;
@@ -586,6 +588,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 }
             }
             qp_remove(w, block);
+            u_cols = -1;
             skip = 0ULL;
             continue;
         }
@@ -594,23 +597,35 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             w->lam[k] = w->lam_star[k] > 0.0f ? w->lam_star[k] : 0.0f;
         }
         {
-            float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du, uu;
-            for (k = 0; k < n; k++) {
-                const float yk = w->y[k];
+            /* u = Q y: only the columns added since the last iterate, unless a
+             * row left (then y changed from its column on: rebuilt). */
+            const int from = u_cols < 0 ? 0 : u_cols;
+            const float *y = w->y;
+            float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du;
+            for (k = from; k < n; k++) {
+                const float yk = y[k];
                 u0 += w->q[k][0] * yk;
                 u1 += w->q[k][1] * yk;
                 u2 += w->q[k][2] * yk;
                 u3 += w->q[k][3] * yk;
             }
-            du = qp_max(qp_max(fabsf(u0 - w->u[0]), fabsf(u1 - w->u[1])),
-                        qp_max(fabsf(u2 - w->u[2]), fabsf(u3 - w->u[3])));
+            if (u_cols >= 0) { /* u0..u3 are the change */
+                du = qp_max(qp_max(fabsf(u0), fabsf(u1)), qp_max(fabsf(u2), fabsf(u3)));
+                u0 += w->u[0];
+                u1 += w->u[1];
+                u2 += w->u[2];
+                u3 += w->u[3];
+            } else {
+                du = qp_max(qp_max(fabsf(u0 - w->u[0]), fabsf(u1 - w->u[1])),
+                            qp_max(fabsf(u2 - w->u[2]), fabsf(u3 - w->u[3])));
+            }
             w->u[0] = u0;
             w->u[1] = u1;
             w->u[2] = u2;
             w->u[3] = u3;
-            uu = u0 * u0 + u1 * u1 + u2 * u2 + u3 * u3;
-            unorm = sqrtf(uu);
-            stall = du <= SY_QP_TOL_NOISE * unorm ? stall + 1 : 0;
+            u_cols = n;
+            uu = y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3];
+            stall = du * du <= SY_QP_TOL_NOISE * SY_QP_TOL_NOISE * uu ? stall + 1 : 0;
         }
         {
             float worst;
@@ -626,7 +641,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
              * SY_QP_MAX_STALL iterations, a row violated only at the rounding
              * level is set aside until the working set changes. */
             dadd = qp_rhs(w, p, add);
-            if (stall >= SY_QP_MAX_STALL && worst <= SY_QP_TOL_NOISE * (fabsf(dadd) + unorm)) {
+            if (stall >= SY_QP_MAX_STALL && worst <= SY_QP_TOL_NOISE * (fabsf(dadd) + sqrtf(uu))) {
                 skip |= 1ULL << add;
                 continue;
             }
@@ -665,7 +680,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 if (first) {
                     /* Rounding level of the certificate value d_add - c . d_W
                      * (= minus the violation of m_add): the terms and |u|. */
-                    noise = fabsf(dadd) + unorm;
+                    noise = fabsf(dadd) + sqrtf(uu);
                     for (k = 0; k < n; k++) {
                         noise += fabsf(c[k] * w->dw[k]);
                     }
@@ -695,6 +710,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 }
                 lam_add += alpha;
                 qp_remove(w, block);
+                u_cols = -1;
                 n = w->n_act;
                 rho = qp_orth(w, n, madd, v, rc);
             }
@@ -862,8 +878,10 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
             work->c[k] = FLT_MAX;
             null_violated |= b < 0.0f;
         } else {
-            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
-            const float inv = 1.0f / sqrtf(norm2);
+            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow.
+             * Rows of unit length to rounding (as from sy_cbf_row) keep their
+             * scale: n_k <= c_k is the same row at any positive scale. */
+            const float inv = fabsf(norm2 - 1.0f) <= SY_QP_UNIT_TOL ? 1.0f : 1.0f / sqrtf(norm2);
             const float c = (b - dot) * inv; /* >= 0 iff dot <= b */
             work->inv[k] = inv;
             work->c[k] = c;
@@ -921,7 +939,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
     }
     if (!null_violated && box_row < 0) {
-        qp_setup_main(work, problem, 0.0f, 1);
+        qp_setup_main(work, problem, 0.0f, 1); /* rho_k computed here */
         st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
         total = it;
         if (st != SY_QP_INFEASIBLE) {
@@ -970,7 +988,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
                     problem->b_clf
                 ? ROW_CLF(n)
                 : -1;
-        qp_setup_main(work, problem, relax, 0);
+        qp_setup_main(work, problem, relax, null_violated || box_row >= 0);
         st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
         total += it;
         if (st == SY_OK) {

@@ -92,6 +92,7 @@
 #define SY_QP_TOL_DEP   (256.0f * FLT_EPSILON) /* residual of a dependent unit row */
 #define SY_QP_TOL_NOISE (8.0f * FLT_EPSILON)   /* rounding level of a Farkas certificate */
 #define SY_QP_TOL_BOX   (64.0f * FLT_EPSILON)  /* a row violated in all the box, relative */
+#define SY_QP_UNIT_TOL  (8.0f * FLT_EPSILON)   /* |A_k|^2 - 1 of a row taken as unit */
 #define SY_QP_MAX_STALL 8                      /* iterations with u fixed before anti-cycling */
 #define SY_QP_TOL_ABS   (1024.0f * FLT_MIN)    /* absolute floor of every test */
 #define SY_QP_RELAX_REL                                                                            \
