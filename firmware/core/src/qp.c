@@ -3,6 +3,8 @@
 #include "safeyaw/qp.h"
 
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
 
 /* Small helpers are inlined: they run per value or per row per iteration. */
 #if defined(__GNUC__)
@@ -123,23 +125,54 @@ static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t 
     return SY_OK;
 }
 
+/* Range checks on bit patterns: for a positive finite bound B, |x| <= B iff
+ * (bits(x) without the sign) <= bits(B), false for NaN. qp_above returns a
+ * value with the top bit set when |x| > B: OR them, test once. */
+QP_INLINE uint32_t qp_bits(const float *x)
+{
+    uint32_t u;
+    memcpy(&u, x, sizeof u);
+    return u;
+}
+
+QP_INLINE uint32_t qp_above(const float *x, int n, uint32_t bound_bits)
+{
+    uint32_t flags = 0;
+    int i;
+    for (i = 0; i < n; i++) {
+        flags |= bound_bits - (qp_bits(&x[i]) & 0x7fffffffu);
+    }
+    return flags;
+}
+
+/* Top bit set unless lo <= w <= hi, for bit patterns of positive finite
+ * bounds: negative w (sign bit) fails one of the two differences, NaN too. */
+QP_INLINE uint32_t qp_outside(const float *w, uint32_t lo_bits, uint32_t hi_bits)
+{
+    const uint32_t b = qp_bits(w);
+    return (b - lo_bits) | (hi_bits - b);
+}
+
 /* The checks of qp_validate on everything but the CBF rows, without early
  * exits: 1 if they pass (then qp_validate passes iff the rows do). */
 static int qp_scalars_ok(const sy_qp_problem_t *p, const sy_qp_settings_t *settings)
 {
-    float hmin = p->h_diag[0], hmax = p->h_diag[0];
-    int j, ok = p->n_cbf >= 0 && p->n_cbf <= SY_MAX_OBSTACLES && settings->max_iter >= 1 &&
-                settings->max_iter <= SY_QP_MAX_ITER_CAP;
-    ok &= qp_within(p->a_clf, 3, SY_QP_MAX_ABS) & (fabsf(p->b_clf) <= SY_QP_MAX_ABS) &
-          qp_within(p->mu_d, 3, SY_QP_MAX_ABS) & qp_within(p->mu_min, 3, SY_QP_MAX_ABS) &
-          qp_within(p->mu_max, 3, SY_QP_MAX_ABS);
-    ok &= p->xi >= SY_QP_WEIGHT_MIN && p->xi <= SY_QP_WEIGHT_MAX;
-    for (j = 0; j < 3; j++) {
-        ok &= p->h_diag[j] >= SY_QP_WEIGHT_MIN && p->h_diag[j] <= SY_QP_WEIGHT_MAX;
-        ok &= p->mu_min[j] <= p->mu_max[j];
-        hmin = p->h_diag[j] < hmin ? p->h_diag[j] : hmin;
-        hmax = p->h_diag[j] > hmax ? p->h_diag[j] : hmax;
-    }
+    static const float bounds[3] = {SY_QP_MAX_ABS, SY_QP_WEIGHT_MIN, SY_QP_WEIGHT_MAX};
+    const uint32_t abs_max = qp_bits(&bounds[0]), w_min = qp_bits(&bounds[1]),
+                   w_max = qp_bits(&bounds[2]);
+    const float *h = p->h_diag;
+    uint32_t flags = qp_above(p->a_clf, 3, abs_max) | qp_above(&p->b_clf, 1, abs_max) |
+                     qp_above(p->mu_d, 3, abs_max) | qp_above(p->mu_min, 3, abs_max) |
+                     qp_above(p->mu_max, 3, abs_max) | qp_outside(&p->xi, w_min, w_max) |
+                     qp_outside(&h[0], w_min, w_max) | qp_outside(&h[1], w_min, w_max) |
+                     qp_outside(&h[2], w_min, w_max);
+    float hmin = h[0] < h[1] ? h[0] : h[1], hmax = h[0] < h[1] ? h[1] : h[0];
+    int ok = (unsigned)p->n_cbf <= SY_MAX_OBSTACLES &&
+             (unsigned)(settings->max_iter - 1) < SY_QP_MAX_ITER_CAP && !(flags >> 31);
+    hmin = h[2] < hmin ? h[2] : hmin;
+    hmax = h[2] > hmax ? h[2] : hmax;
+    ok &= (p->mu_min[0] <= p->mu_max[0]) & (p->mu_min[1] <= p->mu_max[1]) &
+          (p->mu_min[2] <= p->mu_max[2]);
     return ok && hmax <= SY_QP_H_RATIO_MAX * hmin;
 }
 
@@ -395,7 +428,7 @@ static void qp_remove(sy_qp_work_t *w, int pos)
  * multipliers 0 (u = 0, the dual iterate lam = 0, is dual feasible for any
  * working set; the first pass of qp_ldp drops the rows whose equality
  * multipliers are negative). */
-static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
+static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p, int cbf_only)
 {
     const int count = w->n_act;
     int k;
@@ -404,7 +437,8 @@ static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p)
     for (k = 0; k <= count; k++) {
         const int row = k < count ? w->act[k] : w->extra;
         float m[4], v[4], rc[4], rho;
-        if (row < 0 || !qp_row_used(w, p, row) || w->n_act >= 4) {
+        if (row < 0 || !qp_row_used(w, p, row) || w->n_act >= 4 ||
+            (cbf_only && k < count && row >= p->n_cbf)) {
             continue;
         }
         qp_row(w, p, row, m);
@@ -526,7 +560,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
     w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
     w->y[0] = w->y[1] = w->y[2] = w->y[3] = 0.0f;
     if (warm) {
-        qp_warm(w, p);
+        qp_warm(w, p, warm == 2);
     } else {
         w->n_act = 0;
     }
@@ -815,6 +849,66 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
     res->cbf_violation = viol > -FLT_MAX ? viol : 0.0f;
 }
 
+/* What the CBF rows tell before any solve. */
+typedef struct {
+    int in_range;      /* the range checks (as sums) pass; else qp_validate decides */
+    int feasible;      /* mu_d satisfies every non-null row */
+    int null_violated; /* a constant row 0 <= b_k < 0 */
+    int box_row;       /* the first row violated everywhere in the box, -1 if none */
+} qp_rows_t;
+
+/* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d into
+ * the workspace. A row with c_k < outside (the distance from mu_d to the box)
+ * may be violated everywhere in the box (the minimum over the box of
+ * n_k . (mu - mu_d) is at most outside): only those rows are tested. */
+__attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
+                                                   const sy_qp_problem_t *problem, float outside)
+{
+    /* mu_d in registers: the stores to work could alias the problem. */
+    const float md0 = problem->mu_d[0], md1 = problem->mu_d[1], md2 = problem->mu_d[2];
+    const int n = problem->n_cbf;
+    float norm2_sum = 0.0f, b_sum = 0.0f;
+    qp_rows_t rows = {0, 1, 0, -1};
+    int k;
+    for (k = 0; k < n; k++) {
+        const float *a = problem->a_cbf[k];
+        const float a0 = a[0], a1 = a[1], a2 = a[2], b = problem->b_cbf[k];
+        const float norm2 = a0 * a0 + a1 * a1 + a2 * a2;
+        const float dot = a0 * md0 + a1 * md1 + a2 * md2;
+        float inv = 1.0f, c;
+        /* Range checks as sums: every norm2 <= sum <= 1e12 implies every
+         * |A_kj| <= 1e6; NaN and inf fail them too. */
+        norm2_sum += norm2;
+        b_sum += fabsf(b);
+        /* Rows of unit length to rounding (as from sy_cbf_row) keep their
+         * scale: n_k . mu <= c_k is the same row at any positive scale. */
+        if (fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL) {
+            /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
+            if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
+                fabsf(a2) < SY_QP_NULL_ROW) {
+                work->inv[k] = 0.0f;
+                work->c[k] = FLT_MAX;
+                rows.null_violated |= b < 0.0f;
+                continue;
+            }
+            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
+            inv = 1.0f / sqrtf(norm2);
+        }
+        c = (b - dot) * inv; /* >= 0 iff dot <= b */
+        work->inv[k] = inv;
+        work->c[k] = c;
+        if (c < outside) { /* (outside >= 0) */
+            rows.feasible &= c >= 0.0f;
+            if (rows.box_row < 0 && qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
+                rows.box_row = k;
+            }
+        }
+    }
+    work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
+    rows.in_range = norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS;
+    return rows;
+}
+
 sy_qp_settings_t sy_qp_settings_default(void)
 {
     sy_qp_settings_t s;
@@ -827,9 +921,10 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
 {
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
-    int null_violated = 0, fast, box_row = -1;
-    float mu[3], md0, md1, md2;
-    float norm2_sum = 0.0f, b_sum = 0.0f, c_min = FLT_MAX, outside = 0.0f;
+    int fast;
+    qp_rows_t rows;
+    float mu[3];
+    float c_min = FLT_MAX, outside = 0.0f;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -840,13 +935,11 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         return st != SY_OK ? st : SY_ERR_RANGE;
     }
     n = problem->n_cbf;
-    md0 = problem->mu_d[0];
-    md1 = problem->mu_d[1];
-    md2 = problem->mu_d[2];
     /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
      * (cost 0). Exact comparisons in the problem's own units. outside: the
      * distance from mu_d to the box, squared. */
-    fast = problem->a_clf[0] * md0 + problem->a_clf[1] * md1 + problem->a_clf[2] * md2 <=
+    fast = problem->a_clf[0] * problem->mu_d[0] + problem->a_clf[1] * problem->mu_d[1] +
+               problem->a_clf[2] * problem->mu_d[2] <=
            problem->b_clf;
     for (j = 0; j < 3; j++) {
         const float md = problem->mu_d[j];
@@ -857,53 +950,21 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     }
     fast &= outside == 0.0f;
     outside = sqrtf(outside);
-    /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d
-     * (mu_d in registers: the stores to work could alias the problem). A row
-     * with c_k < outside may be violated everywhere in the box (min over the
-     * box of n_k . (mu - mu_d) >= -outside... only then): box_row is the first
-     * row that is, beyond rounding. */
-    for (k = 0; k < n; k++) {
-        const float *a = problem->a_cbf[k];
-        const float a0 = a[0], a1 = a[1], a2 = a[2], b = problem->b_cbf[k];
-        const float norm2 = a0 * a0 + a1 * a1 + a2 * a2;
-        const float dot = a0 * md0 + a1 * md1 + a2 * md2;
-        /* Range checks as sums: every norm2 <= sum <= 1e12 implies every
-         * |A_kj| <= 1e6; NaN and inf fail them too (then qp_validate). */
-        norm2_sum += norm2;
-        b_sum += fabsf(b);
-        /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
-        if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
-            fabsf(a2) < SY_QP_NULL_ROW) {
-            work->inv[k] = 0.0f;
-            work->c[k] = FLT_MAX;
-            null_violated |= b < 0.0f;
-        } else {
-            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow.
-             * Rows of unit length to rounding (as from sy_cbf_row) keep their
-             * scale: n_k <= c_k is the same row at any positive scale. */
-            const float inv = fabsf(norm2 - 1.0f) <= SY_QP_UNIT_TOL ? 1.0f : 1.0f / sqrtf(norm2);
-            const float c = (b - dot) * inv; /* >= 0 iff dot <= b */
-            work->inv[k] = inv;
-            work->c[k] = c;
-            c_min = c < c_min ? c : c_min;
-            if (c < outside && box_row < 0 &&
-                qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
-                box_row = k;
-            }
-        }
-    }
-    work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
-    if (!(norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS)) {
+    rows = qp_rows(work, problem, outside);
+    fast &= rows.feasible;
+    if (!rows.in_range) {
         st = qp_validate(problem, settings);
         if (st != SY_OK) {
             return st;
         }
     }
-    if (fast && c_min >= 0.0f && !null_violated) {
-        /* max_k (A_k mu_d - b_k)/|A_k| = -min c_k; results cleared as in qp_fill. */
+    if (fast && !rows.null_violated) {
+        /* max_k (A_k mu_d - b_k)/|A_k| = -min c_k. The clears share the loop
+         * with a load: on their own they become a memset call, costly for small N. */
         for (k = 0; k < n; k++) {
             result->lambda_cbf[k] = 0.0f;
             result->active_cbf[k] = 0;
+            c_min = work->c[k] < c_min ? work->c[k] : c_min;
         }
         for (j = 0; j < 3; j++) {
             result->mu[j] = problem->mu_d[j];
@@ -928,17 +989,17 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
      * constant row 0 <= b_k < 0, or a row violated everywhere in the box). */
     work->extra = -1;
     work->n_act = 0;
-    if (box_row >= 0) {
+    if (rows.box_row >= 0) {
         /* Phase 1 starts from the row and the box corner that certify it. */
-        work->act[work->n_act++] = box_row;
+        work->act[work->n_act++] = rows.box_row;
         for (j = 0; j < 3; j++) {
-            const float a = problem->a_cbf[box_row][j];
+            const float a = problem->a_cbf[rows.box_row][j];
             if (a != 0.0f) {
                 work->act[work->n_act++] = a > 0.0f ? ROW_LOWER(n, j) : ROW_UPPER(n, j);
             }
         }
     }
-    if (!null_violated && box_row < 0) {
+    if (!rows.null_violated && rows.box_row < 0) {
         qp_setup_main(work, problem, 0.0f, 1); /* rho_k computed here */
         st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
         total = it;
@@ -988,8 +1049,8 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
                     problem->b_clf
                 ? ROW_CLF(n)
                 : -1;
-        qp_setup_main(work, problem, relax, null_violated || box_row >= 0);
-        st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
+        qp_setup_main(work, problem, relax, rows.null_violated || rows.box_row >= 0);
+        st = qp_ldp(work, problem, settings->max_iter, 2, 1, &it);
         total += it;
         if (st == SY_OK) {
             qp_mu_from_u(work, problem, mu);
