@@ -8,9 +8,11 @@
 
 /* Small helpers are inlined: they run per value or per row per iteration. */
 #if defined(__GNUC__)
-#define QP_INLINE static inline __attribute__((always_inline))
+#define QP_INLINE      static inline __attribute__((always_inline))
+#define QP_UNLIKELY(x) __builtin_expect(!!(x), 0) /* the rare branch out of line */
 #else
-#define QP_INLINE static inline
+#define QP_INLINE      static inline
+#define QP_UNLIKELY(x) (x)
 #endif
 
 /* Row layout of the LDP, for N CBF rows. */
@@ -515,21 +517,32 @@ static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
                 r * ((fabsf(t0) + fabsf(t1) + fabsf(t2)) * w->inv[i] + fabsf(s4) + fabsf(cb)), excl,
                 &worst, &add);
     }
-    /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. */
+    /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. The
+     * rounding level is only needed for a row worse than the worst so far. */
     if (w->sfix[ROW_CLF(0)] > 0.0f) {
         const float *mi = w->mclf;
         const float di = w->dfix[ROW_CLF(0)];
-        qp_pick(ROW_CLF(n), qp_dot4(mi, u) - di,
-                fabsf(mi[0] * u[0]) + fabsf(mi[1] * u[1]) + fabsf(mi[2] * u[2]) +
-                    fabsf(mi[3] * u[3]) + fabsf(di),
-                excl, &worst, &add);
+        const float viol = qp_dot4(mi, u) - di;
+        if (viol > worst) {
+            qp_pick(ROW_CLF(n), viol,
+                    fabsf(mi[0] * u[0]) + fabsf(mi[1] * u[1]) + fabsf(mi[2] * u[2]) +
+                        fabsf(mi[3] * u[3]) + fabsf(di),
+                    excl, &worst, &add);
+        }
     }
     for (i = 0; i < 3; i++) {
+        /* up + lo = -(dup + dlo) <= 0 (mu_min <= mu_max): once up > worst >= 0,
+         * lo cannot be. */
+        const float ui = u[i];
         const float dup = w->dfix[ROW_UPPER(0, i)], dlo = w->dfix[ROW_LOWER(0, i)];
-        qp_pick(ROW_UPPER(n, i), u[i] - dup, fabsf(u[i]) + fabsf(dup), excl, &worst, &add);
-        qp_pick(ROW_LOWER(n, i), -u[i] - dlo, fabsf(u[i]) + fabsf(dlo), excl, &worst, &add);
+        const float up = ui - dup, lo = -ui - dlo;
+        if (up > worst) {
+            qp_pick(ROW_UPPER(n, i), up, fabsf(ui) + fabsf(dup), excl, &worst, &add);
+        } else if (lo > worst) {
+            qp_pick(ROW_LOWER(n, i), lo, fabsf(ui) + fabsf(dlo), excl, &worst, &add);
+        }
     }
-    if (w->sfix[ROW_DELTA(0)] > 0.0f) {
+    if (w->sfix[ROW_DELTA(0)] > 0.0f && -u[3] > worst) {
         qp_pick(ROW_DELTA(n), -u[3], fabsf(u[3]), excl, &worst, &add);
     }
     *worst_out = worst;
@@ -779,33 +792,54 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
     }
 }
 
-/* max_k (n_k . mu - c_k) over the non-null CBF rows, -FLT_MAX if none; size =
- * max (|n_k| . |mu| + |c_k|) over the rows violated at mu (0 if none). Also
- * clears res->lambda_cbf and res->active_cbf (first N entries). */
+/* n_k . (mu - mu_d) - c_k for CBF row k, from the unit slacks: null rows
+ * (inv 0, c FLT_MAX) give -FLT_MAX without a branch. */
+QP_INLINE float qp_row_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, int k,
+                                 const float *dmu)
+{
+    const float *a = p->a_cbf[k];
+    return (a[0] * dmu[0] + a[1] * dmu[1] + a[2] * dmu[2]) * w->inv[k] - w->c[k];
+}
+
+/* max_k (n_k . mu - c_k) over the non-null CBF rows, -FLT_MAX if none. Also
+ * clears res->lambda_cbf and res->active_cbf (first N entries). With size
+ * (the fallback only): *size = max (|n_k| . |mu| + |c_k|) over the rows
+ * violated at mu (0 if none). */
 static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
                           float *size, sy_qp_result_t *res)
 {
-    const float m0 = mu[0], m1 = mu[1], m2 = mu[2]; /* not reloaded after the stores to res */
+    /* In registers: not reloaded after the stores to res. */
+    const float dmu[3] = {mu[0] - p->mu_d[0], mu[1] - p->mu_d[1], mu[2] - p->mu_d[2]};
+    const int n = p->n_cbf;
     float worst = -FLT_MAX, big = 0.0f;
-    int k;
-    for (k = 0; k < p->n_cbf; k++) {
-        const float *a = p->a_cbf[k];
-        const float ik = w->inv[k];
-        float v;
-        res->lambda_cbf[k] = 0.0f; /* here, not in a loop of its own: no memset call */
-        res->active_cbf[k] = 0;
-        if (!(ik > 0.0f)) {
-            continue;
-        }
-        v = (a[0] * m0 + a[1] * m1 + a[2] * m2 - p->b_cbf[k]) * ik;
-        worst = v > worst ? v : worst;
-        if (v > 0.0f) { /* size of the violated (relaxed, binding) rows only */
-            const float mag =
-                (fabsf(a[0] * m0) + fabsf(a[1] * m1) + fabsf(a[2] * m2) + fabsf(p->b_cbf[k])) * ik;
-            big = mag > big ? mag : big;
-        }
+    int k = 0;
+    if (n <= 0) {
+        /* nothing */
+    } else if (size == 0) {
+        do { /* (do-while: -Os would test at the top and branch back at the end) */
+            const float v = qp_row_violation(w, p, k, dmu);
+            res->lambda_cbf[k] = 0.0f; /* here, not in a loop of its own: no memset call */
+            res->active_cbf[k] = 0;
+            worst = v > worst ? v : worst;
+        } while (++k < n);
+    } else {
+        do {
+            const float v = qp_row_violation(w, p, k, dmu);
+            res->lambda_cbf[k] = 0.0f;
+            res->active_cbf[k] = 0;
+            worst = v > worst ? v : worst;
+            if (v > 0.0f) { /* size of the violated (relaxed, binding) rows only */
+                const float *a = p->a_cbf[k];
+                const float mag = (fabsf(a[0] * mu[0]) + fabsf(a[1] * mu[1]) + fabsf(a[2] * mu[2]) +
+                                   fabsf(p->b_cbf[k])) *
+                                  w->inv[k];
+                big = mag > big ? mag : big;
+            }
+        } while (++k < n);
     }
-    *size = big;
+    if (size != 0) {
+        *size = big;
+    }
     return worst;
 }
 
@@ -815,8 +849,8 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
 {
     int n = p->n_cbf;
     int j, k;
-    float dv, size;
-    const float viol = qp_violation(w, p, mu, &size, res);
+    float dv;
+    const float viol = qp_violation(w, p, mu, 0, res);
     for (j = 0; j < 3; j++) {
         res->mu[j] = mu[j];
         res->mu_qp[j] = mu[j] - p->mu_d[j];
@@ -869,40 +903,43 @@ __attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
     const int n = problem->n_cbf;
     float norm2_sum = 0.0f, b_sum = 0.0f;
     qp_rows_t rows = {0, 1, 0, -1};
-    int k;
-    for (k = 0; k < n; k++) {
-        const float *a = problem->a_cbf[k];
-        const float a0 = a[0], a1 = a[1], a2 = a[2], b = problem->b_cbf[k];
-        const float norm2 = a0 * a0 + a1 * a1 + a2 * a2;
-        const float dot = a0 * md0 + a1 * md1 + a2 * md2;
-        float inv = 1.0f, c;
-        /* Range checks as sums: every norm2 <= sum <= 1e12 implies every
-         * |A_kj| <= 1e6; NaN and inf fail them too. */
-        norm2_sum += norm2;
-        b_sum += fabsf(b);
-        /* Rows of unit length to rounding (as from sy_cbf_row) keep their
-         * scale: n_k . mu <= c_k is the same row at any positive scale. */
-        if (fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL) {
-            /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
-            if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
-                fabsf(a2) < SY_QP_NULL_ROW) {
-                work->inv[k] = 0.0f;
-                work->c[k] = FLT_MAX;
-                rows.null_violated |= b < 0.0f;
-                continue;
+    int k = 0;
+    if (n > 0) {
+        do { /* (do-while: -Os would test at the top and branch back at the end) */
+            const float *a = problem->a_cbf[k];
+            const float a0 = a[0], a1 = a[1], a2 = a[2], b = problem->b_cbf[k];
+            const float norm2 = a0 * a0 + a1 * a1 + a2 * a2;
+            const float dot = a0 * md0 + a1 * md1 + a2 * md2;
+            float inv = 1.0f, c;
+            /* Range checks as sums: every norm2 <= sum <= 1e12 implies every
+             * |A_kj| <= 1e6; NaN and inf fail them too. */
+            norm2_sum += norm2;
+            b_sum += fabsf(b);
+            /* Rows of unit length to rounding (as from sy_cbf_row) keep their
+             * scale: n_k . mu <= c_k is the same row at any positive scale. */
+            if (fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL) {
+                /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
+                if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
+                    fabsf(a2) < SY_QP_NULL_ROW) {
+                    work->inv[k] = 0.0f;
+                    work->c[k] = FLT_MAX;
+                    rows.null_violated |= b < 0.0f;
+                    continue; /* (to the test of the do-while) */
+                }
+                /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
+                inv = 1.0f / sqrtf(norm2);
             }
-            /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
-            inv = 1.0f / sqrtf(norm2);
-        }
-        c = (b - dot) * inv; /* >= 0 iff dot <= b */
-        work->inv[k] = inv;
-        work->c[k] = c;
-        if (c < outside) { /* (outside >= 0) */
-            rows.feasible &= c >= 0.0f;
-            if (rows.box_row < 0 && qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
-                rows.box_row = k;
+            c = (b - dot) * inv; /* >= 0 iff dot <= b */
+            work->inv[k] = inv;
+            work->c[k] = c;
+            if (c < outside) { /* (outside >= 0) */
+                rows.feasible &= c >= 0.0f;
+                if (rows.box_row < 0 &&
+                    qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
+                    rows.box_row = k;
+                }
             }
-        }
+        } while (++k < n);
     }
     work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
     rows.in_range = norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS;
