@@ -339,15 +339,18 @@ static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
     return i < p->n_cbf ? w->inv[i] > 0.0f : w->sfix[i - p->n_cbf] > 0.0f;
 }
 
-/* Orthogonalise v_in against q[0..n-1] twice: v = residual, rc = Q^T v_in.
- * (Always twice: a DGKS-style conditional second pass let nearly dependent
- * rows cycle to the iteration limit on the nasty test family.) */
+/* Orthogonalise v_in against q[0..n-1]: v = residual, rc = Q^T v_in; the
+ * second pass runs when the first cancelled more than half of the squared
+ * norm (the Kahan-Parlett criterion; a laxer DGKS test let nearly dependent
+ * rows cycle to the iteration limit on the nasty test family). */
 static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *restrict rc)
 {
     /* The residual in registers: this runs for every addition and refactorisation. */
     float v0 = v_in[0], v1 = v_in[1], v2 = v_in[2], v3 = v_in[3];
+    const float in2 = v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3;
+    float out2 = in2;
     int pass, k;
-    for (pass = 0; pass < 2; pass++) {
+    for (pass = 0; pass < 2 && n > 0; pass++) {
         for (k = 0; k < n; k++) {
             const float *q = w->q[k];
             const float c = q[0] * v0 + q[1] * v1 + q[2] * v2 + q[3] * v3;
@@ -357,12 +360,16 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
             v2 -= c * q[2];
             v3 -= c * q[3];
         }
+        out2 = v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3;
+        if (out2 >= 0.5f * in2) { /* twice is enough */
+            break;
+        }
     }
     v[0] = v0;
     v[1] = v1;
     v[2] = v2;
     v[3] = v3;
-    return sqrtf(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3);
+    return sqrtf(out2);
 }
 
 /* Append column k of R and Q from the residual of a row (k = current size),
@@ -471,8 +478,9 @@ QP_INLINE void qp_pick(int row, float viol, float mag, unsigned long long excl, 
  * with c_k above that bound (plus a rounding margin well below the violation
  * threshold, which is >= 8 eps rho_k (|s4| + |c_k + beta|)) are skipped
  * unevaluated. */
-static int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
-                            unsigned long long skip, float *worst_out)
+__attribute__((noinline)) static int qp_most_violated(const sy_qp_work_t *w,
+                                                      const sy_qp_problem_t *p,
+                                                      unsigned long long skip, float *worst_out)
 {
     const int n = p->n_cbf;
     const float *u = w->u;
