@@ -301,7 +301,7 @@ QP_INLINE float qp_rho(const sy_qp_work_t *w, int i)
 }
 
 /* Unit LDP row i of the current phase. */
-static void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float *m)
+QP_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float *m)
 {
     int j;
     if (i < p->n_cbf) {
@@ -328,7 +328,7 @@ static void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float
 }
 
 /* LDP right-hand side of row i of the current phase. */
-static float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
+QP_INLINE float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 {
     return i < p->n_cbf ? qp_rho(w, i) * (w->c[i] + w->beta) : w->dfix[i - p->n_cbf];
 }
@@ -341,8 +341,8 @@ static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 
 /* Orthogonalise v_in against q[0..n-1]: v = residual, rc = Q^T v_in; the
  * second pass runs when the first cancelled more than half of the squared
- * norm (the Kahan-Parlett criterion; a laxer DGKS test let nearly dependent
- * rows cycle to the iteration limit on the nasty test family). */
+ * norm (the Kahan-Parlett criterion; an earlier conditional test let nearly
+ * dependent rows cycle to the iteration limit on the nasty test family). */
 static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *restrict rc)
 {
     /* The residual in registers: this runs for every addition and refactorisation. */
@@ -375,7 +375,8 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
 /* Append column k of R and Q from the residual of a row (k = current size),
  * and entry k of y = R^-T d_W for its right-hand side d: forward substitution
  * leaves the entries before k as they are. */
-static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho, float d)
+QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho,
+                         float d)
 {
     int i, j;
     float inv;
@@ -396,8 +397,8 @@ static void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, f
 }
 
 /* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
-static void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const float *v,
-                    const float *rc, float rho, float lam)
+QP_INLINE void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const float *v,
+                       const float *rc, float rho, float lam)
 {
     const int n = w->n_act;
     int j;
