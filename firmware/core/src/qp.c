@@ -10,9 +10,14 @@
 #if defined(__GNUC__)
 #define QP_INLINE      static inline __attribute__((always_inline))
 #define QP_UNLIKELY(x) __builtin_expect(!!(x), 0) /* the rare branch out of line */
+#define QP_PRAGMA(x)   _Pragma(#x)
+/* Loops over 3 or 4 coordinates written out: -Os keeps them rolled, and on the
+ * M4 the counter and branch cost about as much as the body. */
+#define QP_UNROLL(n) QP_PRAGMA(GCC unroll n)
 #else
 #define QP_INLINE      static inline
 #define QP_UNLIKELY(x) (x)
+#define QP_UNROLL(n)
 #endif
 
 /* Row layout of the LDP, for N CBF rows. */
@@ -141,6 +146,7 @@ QP_INLINE uint32_t qp_above(const float *x, int n, uint32_t bound_bits)
 {
     uint32_t flags = 0;
     int i;
+    QP_UNROLL(3)
     for (i = 0; i < n; i++) {
         flags |= bound_bits - (qp_bits(&x[i]) & 0x7fffffffu);
     }
@@ -200,6 +206,7 @@ static int qp_box_infeasible(const sy_qp_problem_t *p, const float *a, float sla
 {
     float lowest = 0.0f;
     int j;
+    QP_UNROLL(4)
     for (j = 0; j < 3; j++) {
         const float lo = a[j] * (p->mu_min[j] - p->mu_d[j]);
         const float hi = a[j] * (p->mu_max[j] - p->mu_d[j]);
@@ -233,6 +240,7 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
         w->dfix[ROW_CLF(0)] =
             (p->b_clf - (g[0] * w->x0[0] + g[1] * w->x0[1] + g[2] * w->x0[2] - w->x0[3])) * inv;
     }
+    QP_UNROLL(4)
     for (j = 0; j < 3; j++) {
         const int up = ROW_UPPER(0, j), lo = ROW_LOWER(0, j);
         const float inv = w->sh[j]; /* 1 / xs_j */
@@ -253,6 +261,7 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
     const float sh0 = sqrtf(p->h_diag[0]), xs0 = 1.0f / sh0;
     const int iso = p->h_diag[1] == p->h_diag[0] && p->h_diag[2] == p->h_diag[0];
     int k, j;
+    QP_UNROLL(4)
     for (j = 0; j < 3; j++) {
         w->x0[j] = p->mu_d[j];
         w->sh[j] = sh0;
@@ -283,6 +292,7 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
 static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lift)
 {
     int j;
+    QP_UNROLL(4)
     for (j = 0; j < 4; j++) {
         w->x0[j] = j < 3 ? p->mu_d[j] : -lift;
         w->xs[j] = 1.0f;
@@ -308,12 +318,14 @@ QP_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, fl
         const float *a = p->a_cbf[i];
         const float r = qp_rho(w, i);
         const float rs = r * w->inv[i];
+        QP_UNROLL(4)
         for (j = 0; j < 3; j++) {
             m[j] = a[j] * w->xs[j] * rs;
         }
         m[3] = w->g4 * r;
     } else {
         const int f = i - p->n_cbf;
+        QP_UNROLL(4)
         for (j = 0; j < 4; j++) {
             m[j] = f == ROW_CLF(0) ? w->mclf[j] : 0.0f;
         }
@@ -384,6 +396,7 @@ QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc
         rho = SY_QP_TOL_ABS;
     }
     inv = 1.0f / rho;
+    QP_UNROLL(4)
     for (j = 0; j < 4; j++) {
         w->q[k][j] = v[j] * inv;
     }
@@ -403,6 +416,7 @@ QP_INLINE void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const
     const int n = w->n_act;
     int j;
     qp_qr_put(w, n, v, rc, rho, dr);
+    QP_UNROLL(4)
     for (j = 0; j < 4; j++) {
         w->am[n][j] = m[j];
     }
@@ -423,6 +437,7 @@ static void qp_remove(sy_qp_work_t *w, int pos)
         w->act[k] = w->act[k + 1];
         w->lam[k] = w->lam[k + 1];
         w->dw[k] = w->dw[k + 1];
+        QP_UNROLL(4)
         for (j = 0; j < 4; j++) {
             w->am[k][j] = w->am[k + 1][j];
         }
@@ -469,6 +484,21 @@ QP_INLINE void qp_pick(int row, float viol, float mag, unsigned long long excl, 
     if (viol > *worst && viol > SY_QP_TOL_REL * mag + SY_QP_TOL_ABS && !((excl >> row) & 1ULL)) {
         *worst = viol;
         *add = row;
+    }
+}
+
+/* The box rows of coordinate j at u_j: u_j - dup_j (upper) and -u_j - dlo_j
+ * (lower). up + lo = -(dup + dlo) <= 0 (mu_min <= mu_max): once up > worst
+ * >= 0, lo cannot be. */
+QP_INLINE void qp_pick_bound(int n, int j, float uj, const float *dfix, unsigned long long excl,
+                             float *worst, int *add)
+{
+    const float dup = dfix[ROW_UPPER(0, j)], dlo = dfix[ROW_LOWER(0, j)];
+    const float up = uj - dup, lo = -uj - dlo;
+    if (up > *worst) {
+        qp_pick(ROW_UPPER(n, j), up, fabsf(uj) + fabsf(dup), excl, worst, add);
+    } else if (lo > *worst) {
+        qp_pick(ROW_LOWER(n, j), lo, fabsf(uj) + fabsf(dlo), excl, worst, add);
     }
 }
 
@@ -528,31 +558,25 @@ __attribute__((noinline)) static int qp_most_violated(const sy_qp_work_t *w,
     }
     /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. The
      * rounding level is only needed for a row worse than the worst so far. */
-    if (w->sfix[ROW_CLF(0)] > 0.0f) {
-        const float *mi = w->mclf;
-        const float di = w->dfix[ROW_CLF(0)];
-        const float viol = qp_dot4(mi, u) - di;
-        if (viol > worst) {
-            qp_pick(ROW_CLF(n), viol,
-                    fabsf(mi[0] * u[0]) + fabsf(mi[1] * u[1]) + fabsf(mi[2] * u[2]) +
-                        fabsf(mi[3] * u[3]) + fabsf(di),
-                    excl, &worst, &add);
+    {
+        const float u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3];
+        const float *d = w->dfix;
+        if (w->sfix[ROW_CLF(0)] > 0.0f) {
+            const float *mi = w->mclf;
+            const float t0 = mi[0] * u0, t1 = mi[1] * u1, t2 = mi[2] * u2, t3 = mi[3] * u3;
+            const float viol = t0 + t1 + t2 + t3 - d[ROW_CLF(0)];
+            if (viol > worst) {
+                qp_pick(ROW_CLF(n), viol,
+                        fabsf(t0) + fabsf(t1) + fabsf(t2) + fabsf(t3) + fabsf(d[ROW_CLF(0)]), excl,
+                        &worst, &add);
+            }
         }
-    }
-    for (i = 0; i < 3; i++) {
-        /* up + lo = -(dup + dlo) <= 0 (mu_min <= mu_max): once up > worst >= 0,
-         * lo cannot be. */
-        const float ui = u[i];
-        const float dup = w->dfix[ROW_UPPER(0, i)], dlo = w->dfix[ROW_LOWER(0, i)];
-        const float up = ui - dup, lo = -ui - dlo;
-        if (up > worst) {
-            qp_pick(ROW_UPPER(n, i), up, fabsf(ui) + fabsf(dup), excl, &worst, &add);
-        } else if (lo > worst) {
-            qp_pick(ROW_LOWER(n, i), lo, fabsf(ui) + fabsf(dlo), excl, &worst, &add);
+        qp_pick_bound(n, 0, u0, d, excl, &worst, &add);
+        qp_pick_bound(n, 1, u1, d, excl, &worst, &add);
+        qp_pick_bound(n, 2, u2, d, excl, &worst, &add);
+        if (w->sfix[ROW_DELTA(0)] > 0.0f && -u3 > worst) {
+            qp_pick(ROW_DELTA(n), -u3, fabsf(u3), excl, &worst, &add);
         }
-    }
-    if (w->sfix[ROW_DELTA(0)] > 0.0f && -u[3] > worst) {
-        qp_pick(ROW_DELTA(n), -u[3], fabsf(u[3]), excl, &worst, &add);
     }
     *worst_out = worst;
     return add;
@@ -567,7 +591,6 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                           int feasible, int *iterations)
 {
     int iter = 0;
-    int j;
     float uu = 0.0f; /* |u|^2 = |y|^2 (Q has orthonormal columns) */
     /* u = Q y over the first u_cols columns; -1: u is not of that form (after
      * a warm start or a removal) and is rebuilt at the next iterate. */
@@ -576,21 +599,18 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
      * violation is at the rounding level of u (no usable Farkas certificate). */
     unsigned long long skip = 0ULL;
     int stall = 0; /* iterations since u last moved beyond rounding */
-    /* Unused columns of R (see the solve below): rinv = 0, finite entries
-     * (zeros here, then values of earlier working sets). */
+    /* Unused columns of R (see the solve below): y = rinv = 0, finite entries
+     * (zeros here, then values of earlier working sets; qp_qr_put writes a
+     * column, qp_remove clears the one it frees). */
     w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
     w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
     w->y[0] = w->y[1] = w->y[2] = w->y[3] = 0.0f;
+    w->rinv[0] = w->rinv[1] = w->rinv[2] = w->rinv[3] = 0.0f;
+    w->u[0] = w->u[1] = w->u[2] = w->u[3] = 0.0f;
     if (warm) {
         qp_warm(w, p, warm == 2);
     } else {
         w->n_act = 0;
-    }
-    for (j = 0; j < 4; j++) {
-        w->u[j] = 0.0f;
-    }
-    for (j = 0; j < 4; j++) { /* (a select, not a memset call) */
-        w->rinv[j] = j < w->n_act ? w->rinv[j] : 0.0f;
     }
     u_cols = w->n_act > 0 ? -1 : 0;
     for (;;) {
@@ -794,6 +814,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
 static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float *mu)
 {
     int j;
+    QP_UNROLL(4)
     for (j = 0; j < 3; j++) {
         float x = w->x0[j] + w->xs[j] * w->u[j];
         mu[j] = qp_finite(x) ? qp_clamp(x, p->mu_min[j], p->mu_max[j])
@@ -860,12 +881,14 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
     int j, k;
     float dv;
     const float viol = qp_violation(w, p, mu, 0, res);
+    QP_UNROLL(4)
     for (j = 0; j < 3; j++) {
         res->mu[j] = mu[j];
         res->mu_qp[j] = mu[j] - p->mu_d[j];
     }
     dv = p->a_clf[0] * mu[0] + p->a_clf[1] * mu[1] + p->a_clf[2] * mu[2] - p->b_clf;
     res->delta = dv > 0.0f ? dv : 0.0f;
+    QP_UNROLL(6)
     for (j = 0; j < 6; j++) {
         res->lambda_box[j] = 0.0f;
     }
