@@ -189,6 +189,11 @@ QP_INLINE float qp_dot4(const float *a, const float *b)
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
 }
 
+QP_INLINE float qp_norm4(const float *v)
+{
+    return sqrtf(qp_dot4(v, v));
+}
+
 QP_INLINE float qp_max(float a, float b)
 {
     return a > b ? a : b;
@@ -591,7 +596,6 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                           int feasible, int *iterations)
 {
     int iter = 0;
-    float uu = 0.0f; /* |u|^2 = |y|^2 (Q has orthonormal columns) */
     /* u = Q y over the first u_cols columns; -1: u is not of that form (after
      * a warm start or a removal) and is rebuilt at the next iterate. */
     int u_cols;
@@ -685,23 +689,25 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 u2 += w->q[k][2] * yk;
                 u3 += w->q[k][3] * yk;
             }
+            /* du, |u|: 1-norms (no compare chains; a stall test to a factor 2) */
             if (u_cols >= 0) { /* u0..u3 are the change */
-                du = qp_max(qp_max(fabsf(u0), fabsf(u1)), qp_max(fabsf(u2), fabsf(u3)));
+                du = fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3);
                 u0 += w->u[0];
                 u1 += w->u[1];
                 u2 += w->u[2];
                 u3 += w->u[3];
             } else {
-                du = qp_max(qp_max(fabsf(u0 - w->u[0]), fabsf(u1 - w->u[1])),
-                            qp_max(fabsf(u2 - w->u[2]), fabsf(u3 - w->u[3])));
+                du = fabsf(u0 - w->u[0]) + fabsf(u1 - w->u[1]) + fabsf(u2 - w->u[2]) +
+                     fabsf(u3 - w->u[3]);
             }
             w->u[0] = u0;
             w->u[1] = u1;
             w->u[2] = u2;
             w->u[3] = u3;
             u_cols = n;
-            uu = y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3];
-            stall = du * du <= SY_QP_TOL_NOISE * SY_QP_TOL_NOISE * uu ? stall + 1 : 0;
+            stall = du <= SY_QP_TOL_NOISE * (fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3))
+                        ? stall + 1
+                        : 0;
         }
         {
             float worst;
@@ -717,7 +723,8 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
              * SY_QP_MAX_STALL iterations, a row violated only at the rounding
              * level is set aside until the working set changes. */
             dadd = qp_rhs(w, p, add);
-            if (stall >= SY_QP_MAX_STALL && worst <= SY_QP_TOL_NOISE * (fabsf(dadd) + sqrtf(uu))) {
+            if (stall >= SY_QP_MAX_STALL &&
+                worst <= SY_QP_TOL_NOISE * (fabsf(dadd) + qp_norm4(w->u))) {
                 skip |= 1ULL << add;
                 continue;
             }
@@ -756,7 +763,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 if (first) {
                     /* Rounding level of the certificate value d_add - c . d_W
                      * (= minus the violation of m_add): the terms and |u|. */
-                    noise = fabsf(dadd) + sqrtf(uu);
+                    noise = fabsf(dadd) + qp_norm4(w->u);
                     for (k = 0; k < n; k++) {
                         noise += fabsf(c[k] * w->dw[k]);
                     }
@@ -1006,19 +1013,20 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     n = problem->n_cbf;
     /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
      * (cost 0). Exact comparisons in the problem's own units. outside: the
-     * distance from mu_d to the box, squared. */
-    fast = problem->a_clf[0] * problem->mu_d[0] + problem->a_clf[1] * problem->mu_d[1] +
-               problem->a_clf[2] * problem->mu_d[2] <=
-           problem->b_clf;
-    for (j = 0; j < 3; j++) {
-        const float md = problem->mu_d[j];
-        const float gap = md < problem->mu_min[j]   ? problem->mu_min[j] - md
-                          : md > problem->mu_max[j] ? md - problem->mu_max[j]
-                                                    : 0.0f;
-        outside += gap * gap;
+     * distance from mu_d to the box (0 inside it). */
+    {
+        const float *md = problem->mu_d, *lo = problem->mu_min, *hi = problem->mu_max;
+        const int inside = (md[0] >= lo[0]) & (md[0] <= hi[0]) & (md[1] >= lo[1]) &
+                           (md[1] <= hi[1]) & (md[2] >= lo[2]) & (md[2] <= hi[2]);
+        fast = inside &&
+               problem->a_clf[0] * md[0] + problem->a_clf[1] * md[1] + problem->a_clf[2] * md[2] <=
+                   problem->b_clf;
+        for (j = 0; j < 3 && !inside; j++) {
+            const float gap = md[j] < lo[j] ? lo[j] - md[j] : md[j] > hi[j] ? md[j] - hi[j] : 0.0f;
+            outside += gap * gap;
+        }
+        outside = inside ? 0.0f : sqrtf(outside);
     }
-    fast &= outside == 0.0f;
-    outside = sqrtf(outside);
     rows = qp_rows(work, problem, outside);
     fast &= rows.feasible;
     if (!rows.in_range) {
