@@ -429,6 +429,7 @@ QP_INLINE void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const
     w->act[n] = row;
     w->lam[n] = lam;
     w->n_act = n + 1;
+    w->in_set |= 1ULL << row;
 }
 
 /* Drop working-set entry pos, keep the order of the others. Gram-Schmidt is
@@ -436,6 +437,7 @@ QP_INLINE void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const
 static void qp_remove(sy_qp_work_t *w, int pos)
 {
     int k, j;
+    w->in_set &= ~(1ULL << w->act[pos]);
     w->n_act--;
     for (k = pos; k < w->n_act; k++) { /* shift entry k + 1 down, refactorise column k */
         float v[4], rc[4], rho;
@@ -463,6 +465,7 @@ static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p, int cbf_only)
     const int count = w->n_act;
     int k;
     w->n_act = 0;
+    w->in_set = 0ULL;
     /* In place: entry n_act <= k is written after act[k] is read. */
     for (k = 0; k <= count; k++) {
         const int row = k < count ? w->act[k] : w->extra;
@@ -525,14 +528,11 @@ __attribute__((noinline)) static int qp_most_violated(const sy_qp_work_t *w,
     const float beta = w->beta;
     const float cap = sqrtf(z0 * z0 + z1 * z1 + z2 * z2) * (1.0f + 16.0f * FLT_EPSILON) + s4 +
                       4.0f * FLT_EPSILON * (fabsf(s4) + fabsf(beta)) - beta;
-    unsigned long long excl = skip;
+    const unsigned long long excl = skip | w->in_set;
     const float *cp;
     float worst = 0.0f;
     int add = -1;
     int i;
-    for (i = 0; i < w->n_act; i++) {
-        excl |= 1ULL << w->act[i];
-    }
     for (cp = w->c;; cp++) {
         const float *a;
         float t0, t1, t2, cb, e, r, viol;
@@ -615,6 +615,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         qp_warm(w, p, warm == 2);
     } else {
         w->n_act = 0;
+        w->in_set = 0ULL;
     }
     u_cols = w->n_act > 0 ? -1 : 0;
     for (;;) {

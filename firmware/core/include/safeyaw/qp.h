@@ -137,6 +137,7 @@ typedef struct {
     float sfix[8];               /* scale |g .* xs| of the fixed rows CLF, mu <= mu_max (3),
                                     mu >= mu_min (3), delta >= 0; 0 = unused in this phase */
     float u[4];                  /* LDP primal iterate */
+    unsigned long long in_set;   /* bit i: row i is in the working set */
     int n_act;                   /* working-set size, [0, 4] */
     int act[4];                  /* working-set row indices */
     int extra;                   /* row added by the next warm start, -1 if none */
