@@ -625,90 +625,93 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         float alpha = 1.0f;
         float scale = 0.0f;
         float tol;
-        /* Equality-constrained problem on W: R^T y = d_W (y kept by qp_qr_put),
-         * R lam* = -y, u = Q y. From 2 rows on written out for 4 columns: those
-         * from n on have y = rinv = 0 and finite entries, so lam* = 0 there. */
-        if (n <= 1) {
-            w->lam_star[0] = -w->y[0] * w->rinv[0];
-            scale = fabsf(w->lam_star[0]);
-        } else {
-            float (*const r)[4] = w->r;
-            const float *ri = w->rinv;
-            const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
-            const float l3 = -y3 * ri[3];
-            const float l2 = (-y2 - r[2][3] * l3) * ri[2];
-            const float l1 = (-y1 - r[1][2] * l2 - r[1][3] * l3) * ri[1];
-            const float l0 = (-y0 - r[0][1] * l1 - r[0][2] * l2 - r[0][3] * l3) * ri[0];
-            w->lam_star[0] = l0;
-            w->lam_star[1] = l1;
-            w->lam_star[2] = l2;
-            w->lam_star[3] = l3;
-            scale = qp_max(qp_max(fabsf(l0), fabsf(l1)), qp_max(fabsf(l2), fabsf(l3)));
-        }
-        tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
-        for (k = 0; k < n; k++) {
-            if (w->lam_star[k] < -tol) {
-                float a = w->lam[k] / (w->lam[k] - w->lam_star[k]);
-                if (a < alpha) {
-                    alpha = a;
-                    block = k;
-                }
-            }
-        }
-        if (block >= 0) {
-            /* Dual step towards lam*, stopped where a multiplier reaches 0. */
-            if (iter >= max_iter) {
-                *iterations = iter;
-                return SY_QP_ITERATION_LIMIT;
-            }
-            iter++;
-            for (k = 0; k < n; k++) {
-                w->lam[k] += alpha * (w->lam_star[k] - w->lam[k]);
-                if (w->lam[k] < 0.0f) {
-                    w->lam[k] = 0.0f;
-                }
-            }
-            qp_remove(w, block);
-            u_cols = -1;
-            skip = 0ULL;
-            continue;
-        }
-        /* lam* is dual feasible: it and u = Q y are the new iterate. */
-        for (k = 0; k < n; k++) {
-            w->lam[k] = w->lam_star[k] > 0.0f ? w->lam_star[k] : 0.0f;
-        }
-        {
-            /* u = Q y: only the columns added since the last iterate, unless a
-             * row left (then y changed from its column on: rebuilt). */
-            const int from = u_cols < 0 ? 0 : u_cols;
-            const float *y = w->y;
-            float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du;
-            for (k = from; k < n; k++) {
-                const float yk = y[k];
-                u0 += w->q[k][0] * yk;
-                u1 += w->q[k][1] * yk;
-                u2 += w->q[k][2] * yk;
-                u3 += w->q[k][3] * yk;
-            }
-            /* du, |u|: 1-norms (no compare chains; a stall test to a factor 2) */
-            if (u_cols >= 0) { /* u0..u3 are the change */
-                du = fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3);
-                u0 += w->u[0];
-                u1 += w->u[1];
-                u2 += w->u[2];
-                u3 += w->u[3];
+        /* An empty working set with u = 0 (a cold start) has nothing to solve. */
+        if (n > 0 || u_cols != 0) {
+            /* Equality-constrained problem on W: R^T y = d_W (y kept by qp_qr_put),
+             * R lam* = -y, u = Q y. From 2 rows on written out for 4 columns: those
+             * from n on have y = rinv = 0 and finite entries, so lam* = 0 there. */
+            if (n <= 1) {
+                w->lam_star[0] = -w->y[0] * w->rinv[0];
+                scale = fabsf(w->lam_star[0]);
             } else {
-                du = fabsf(u0 - w->u[0]) + fabsf(u1 - w->u[1]) + fabsf(u2 - w->u[2]) +
-                     fabsf(u3 - w->u[3]);
+                float (*const r)[4] = w->r;
+                const float *ri = w->rinv;
+                const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
+                const float l3 = -y3 * ri[3];
+                const float l2 = (-y2 - r[2][3] * l3) * ri[2];
+                const float l1 = (-y1 - r[1][2] * l2 - r[1][3] * l3) * ri[1];
+                const float l0 = (-y0 - r[0][1] * l1 - r[0][2] * l2 - r[0][3] * l3) * ri[0];
+                w->lam_star[0] = l0;
+                w->lam_star[1] = l1;
+                w->lam_star[2] = l2;
+                w->lam_star[3] = l3;
+                scale = qp_max(qp_max(fabsf(l0), fabsf(l1)), qp_max(fabsf(l2), fabsf(l3)));
             }
-            w->u[0] = u0;
-            w->u[1] = u1;
-            w->u[2] = u2;
-            w->u[3] = u3;
-            u_cols = n;
-            stall = du <= SY_QP_TOL_NOISE * (fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3))
-                        ? stall + 1
-                        : 0;
+            tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
+            for (k = 0; k < n; k++) {
+                if (w->lam_star[k] < -tol) {
+                    float a = w->lam[k] / (w->lam[k] - w->lam_star[k]);
+                    if (a < alpha) {
+                        alpha = a;
+                        block = k;
+                    }
+                }
+            }
+            if (block >= 0) {
+                /* Dual step towards lam*, stopped where a multiplier reaches 0. */
+                if (iter >= max_iter) {
+                    *iterations = iter;
+                    return SY_QP_ITERATION_LIMIT;
+                }
+                iter++;
+                for (k = 0; k < n; k++) {
+                    w->lam[k] += alpha * (w->lam_star[k] - w->lam[k]);
+                    if (w->lam[k] < 0.0f) {
+                        w->lam[k] = 0.0f;
+                    }
+                }
+                qp_remove(w, block);
+                u_cols = -1;
+                skip = 0ULL;
+                continue;
+            }
+            /* lam* is dual feasible: it and u = Q y are the new iterate. */
+            for (k = 0; k < n; k++) {
+                w->lam[k] = w->lam_star[k] > 0.0f ? w->lam_star[k] : 0.0f;
+            }
+            {
+                /* u = Q y: only the columns added since the last iterate, unless a
+                 * row left (then y changed from its column on: rebuilt). */
+                const int from = u_cols < 0 ? 0 : u_cols;
+                const float *y = w->y;
+                float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du;
+                for (k = from; k < n; k++) {
+                    const float yk = y[k];
+                    u0 += w->q[k][0] * yk;
+                    u1 += w->q[k][1] * yk;
+                    u2 += w->q[k][2] * yk;
+                    u3 += w->q[k][3] * yk;
+                }
+                /* du, |u|: 1-norms (no compare chains; a stall test to a factor 2) */
+                if (u_cols >= 0) { /* u0..u3 are the change */
+                    du = fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3);
+                    u0 += w->u[0];
+                    u1 += w->u[1];
+                    u2 += w->u[2];
+                    u3 += w->u[3];
+                } else {
+                    du = fabsf(u0 - w->u[0]) + fabsf(u1 - w->u[1]) + fabsf(u2 - w->u[2]) +
+                         fabsf(u3 - w->u[3]);
+                }
+                w->u[0] = u0;
+                w->u[1] = u1;
+                w->u[2] = u2;
+                w->u[3] = u3;
+                u_cols = n;
+                stall = du <= SY_QP_TOL_NOISE * (fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3))
+                            ? stall + 1
+                            : 0;
+            }
         }
         {
             float worst;
