@@ -510,6 +510,32 @@ QP_INLINE void qp_pick_bound(int n, int j, float uj, const float *dfix, unsigned
     }
 }
 
+/* The fixed rows at u: the CLF row in full, the box and delta rows are
+ * +-e_j. The rounding level is only needed for a row worse than the worst so
+ * far. */
+QP_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsigned long long excl,
+                             float *worst, int *add)
+{
+    const float u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3];
+    const float *d = w->dfix;
+    if (w->sfix[ROW_CLF(0)] > 0.0f) {
+        const float *mi = w->mclf;
+        const float t0 = mi[0] * u0, t1 = mi[1] * u1, t2 = mi[2] * u2, t3 = mi[3] * u3;
+        const float viol = t0 + t1 + t2 + t3 - d[ROW_CLF(0)];
+        if (viol > *worst) {
+            qp_pick(ROW_CLF(n), viol,
+                    fabsf(t0) + fabsf(t1) + fabsf(t2) + fabsf(t3) + fabsf(d[ROW_CLF(0)]), excl,
+                    worst, add);
+        }
+    }
+    qp_pick_bound(n, 0, u0, d, excl, worst, add);
+    qp_pick_bound(n, 1, u1, d, excl, worst, add);
+    qp_pick_bound(n, 2, u2, d, excl, worst, add);
+    if (w->sfix[ROW_DELTA(0)] > 0.0f && -u3 > *worst) {
+        qp_pick(ROW_DELTA(n), -u3, fabsf(u3), excl, worst, add);
+    }
+}
+
 /* The most violated row at w->u beyond its componentwise rounding level, not
  * in the working set and not set aside; -1 if none. *worst = its violation.
  * CBF row k: m_k . u - d_k = rho_k e_k, e_k = (A_k . z) inv_k + s4 - c_k - beta
@@ -561,28 +587,27 @@ __attribute__((noinline)) static int qp_most_violated(const sy_qp_work_t *w,
                 r * ((fabsf(t0) + fabsf(t1) + fabsf(t2)) * w->inv[i] + fabsf(s4) + fabsf(cb)), excl,
                 &worst, &add);
     }
-    /* Fixed rows: the CLF row in full, the box and delta rows are +-e_j. The
-     * rounding level is only needed for a row worse than the worst so far. */
-    {
-        const float u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3];
-        const float *d = w->dfix;
-        if (w->sfix[ROW_CLF(0)] > 0.0f) {
-            const float *mi = w->mclf;
-            const float t0 = mi[0] * u0, t1 = mi[1] * u1, t2 = mi[2] * u2, t3 = mi[3] * u3;
-            const float viol = t0 + t1 + t2 + t3 - d[ROW_CLF(0)];
-            if (viol > worst) {
-                qp_pick(ROW_CLF(n), viol,
-                        fabsf(t0) + fabsf(t1) + fabsf(t2) + fabsf(t3) + fabsf(d[ROW_CLF(0)]), excl,
-                        &worst, &add);
-            }
-        }
-        qp_pick_bound(n, 0, u0, d, excl, &worst, &add);
-        qp_pick_bound(n, 1, u1, d, excl, &worst, &add);
-        qp_pick_bound(n, 2, u2, d, excl, &worst, &add);
-        if (w->sfix[ROW_DELTA(0)] > 0.0f && -u3 > worst) {
-            qp_pick(ROW_DELTA(n), -u3, fabsf(u3), excl, &worst, &add);
-        }
+    qp_pick_fixed(w, n, u, excl, &worst, &add);
+    *worst_out = worst;
+    return add;
+}
+
+/* The scan at u = 0 of a cold start (the direct solve, beta = 0) with equal
+ * weights (rho_k = rho0 for every row): e_k = -c_k, so the CBF candidate is
+ * the row of least unit slack, found by qp_rows (c_min_row). The same choice
+ * as qp_most_violated at u = 0, without the pass over the rows. */
+static int qp_most_violated_at_origin(const sy_qp_work_t *w, const sy_qp_problem_t *p,
+                                      float *worst_out)
+{
+    static const float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+    float worst = 0.0f;
+    int add = -1;
+    const int k = w->c_min_row;
+    if (k >= 0) {
+        const float c = w->c[k];
+        qp_pick(k, -w->rho0 * c, w->rho0 * fabsf(c), 0ULL, &worst, &add);
     }
+    qp_pick_fixed(w, p->n_cbf, origin, 0ULL, &worst, &add);
     *worst_out = worst;
     return add;
 }
@@ -596,6 +621,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                           int feasible, int *iterations)
 {
     int iter = 0;
+    int origin; /* the first scan is at u = 0 of a cold start (qp_most_violated_at_origin) */
     /* u = Q y over the first u_cols columns; -1: u is not of that form (after
      * a warm start or a removal) and is rebuilt at the next iterate. */
     int u_cols;
@@ -618,6 +644,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         w->in_set = 0ULL;
     }
     u_cols = w->n_act > 0 ? -1 : 0;
+    origin = !warm && w->rho0 > 0.0f && w->beta == 0.0f;
     for (;;) {
         int n = w->n_act;
         int k, i;
@@ -718,7 +745,9 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             float madd[4], v[4], rc[4], c[4];
             float rho, lam_add, dadd, noise = 0.0f;
             int first;
-            int add = qp_most_violated(w, p, skip, &worst);
+            int add = origin ? qp_most_violated_at_origin(w, p, &worst)
+                             : qp_most_violated(w, p, skip, &worst);
+            origin = 0;
             if (add < 0) {
                 *iterations = iter;
                 return SY_OK;
@@ -944,7 +973,8 @@ __attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
     /* mu_d in registers: the stores to work could alias the problem. */
     const float md0 = problem->mu_d[0], md1 = problem->mu_d[1], md2 = problem->mu_d[2];
     const int n = problem->n_cbf;
-    float norm2_sum = 0.0f, b_sum = 0.0f;
+    float norm2_sum = 0.0f, b_sum = 0.0f, c_min = FLT_MAX;
+    int c_min_row = -1;
     qp_rows_t rows = {0, 1, 0, -1};
     int k = 0;
     if (n > 0) {
@@ -975,6 +1005,10 @@ __attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
             c = (b - dot) * inv; /* >= 0 iff dot <= b */
             work->inv[k] = inv;
             work->c[k] = c;
+            if (c < c_min) {
+                c_min = c;
+                c_min_row = k;
+            }
             if (c < outside) { /* (outside >= 0) */
                 rows.feasible &= c >= 0.0f;
                 if (rows.box_row < 0 &&
@@ -986,6 +1020,7 @@ __attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
     }
     work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
     rows.in_range = norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS;
+    work->c_min_row = c_min_row;
     return rows;
 }
 
@@ -1004,7 +1039,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     int fast;
     qp_rows_t rows;
     float mu[3];
-    float c_min = FLT_MAX, outside = 0.0f;
+    float outside = 0.0f;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -1040,12 +1075,9 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
     }
     if (fast && !rows.null_violated) {
-        /* max_k (A_k mu_d - b_k)/|A_k| = -min c_k. The clears share the loop
-         * with a load: on their own they become a memset call, costly for small N. */
         for (k = 0; k < n; k++) {
             result->lambda_cbf[k] = 0.0f;
             result->active_cbf[k] = 0;
-            c_min = work->c[k] < c_min ? work->c[k] : c_min;
         }
         for (j = 0; j < 3; j++) {
             result->mu[j] = problem->mu_d[j];
@@ -1055,7 +1087,8 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
         result->delta = 0.0f;
         result->cbf_relax = 0.0f;
-        result->cbf_violation = c_min < FLT_MAX ? -c_min : 0.0f;
+        /* max_k (A_k mu_d - b_k)/|A_k| = -min c_k */
+        result->cbf_violation = work->c_min_row >= 0 ? -work->c[work->c_min_row] : 0.0f;
         result->lambda_clf = 0.0f;
         result->status = SY_OK;
         result->phase = 0;
