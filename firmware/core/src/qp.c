@@ -655,34 +655,36 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             /* Equality-constrained problem on W: R^T y = d_W (y kept by qp_qr_put),
              * R lam* = -y, u = Q y. From 2 rows on written out for 4 columns: those
              * from n on have y = rinv = 0 and finite entries, so lam* = 0 there. */
+            float ls[4]; /* lam* */
             if (n <= 1) {
-                w->lam_star[0] = -w->y[0] * w->rinv[0];
-                scale = fabsf(w->lam_star[0]);
+                ls[0] = -w->y[0] * w->rinv[0];
+                ls[1] = ls[2] = ls[3] = 0.0f;
+                scale = fabsf(ls[0]);
             } else {
                 float (*const r)[4] = w->r;
                 const float *ri = w->rinv;
                 const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
-                const float l3 = -y3 * ri[3];
-                const float l2 = (-y2 - r[2][3] * l3) * ri[2];
-                const float l1 = (-y1 - r[1][2] * l2 - r[1][3] * l3) * ri[1];
-                const float l0 = (-y0 - r[0][1] * l1 - r[0][2] * l2 - r[0][3] * l3) * ri[0];
-                w->lam_star[0] = l0;
-                w->lam_star[1] = l1;
-                w->lam_star[2] = l2;
-                w->lam_star[3] = l3;
-                scale = qp_max(qp_max(fabsf(l0), fabsf(l1)), qp_max(fabsf(l2), fabsf(l3)));
+                ls[3] = -y3 * ri[3];
+                ls[2] = (-y2 - r[2][3] * ls[3]) * ri[2];
+                ls[1] = (-y1 - r[1][2] * ls[2] - r[1][3] * ls[3]) * ri[1];
+                ls[0] = (-y0 - r[0][1] * ls[1] - r[0][2] * ls[2] - r[0][3] * ls[3]) * ri[0];
+                scale =
+                    qp_max(qp_max(fabsf(ls[0]), fabsf(ls[1])), qp_max(fabsf(ls[2]), fabsf(ls[3])));
             }
             tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
-            for (k = 0; k < n; k++) {
-                if (w->lam_star[k] < -tol) {
-                    float a = w->lam[k] / (w->lam[k] - w->lam_star[k]);
-                    if (a < alpha) {
-                        alpha = a;
-                        block = k;
+            if ((ls[0] < -tol) | (ls[1] < -tol) | (ls[2] < -tol) | (ls[3] < -tol)) {
+                /* the entries from n on are 0: a blocking row is in W */
+                for (k = 0; k < n; k++) {
+                    if (ls[k] < -tol) {
+                        float a = w->lam[k] / (w->lam[k] - ls[k]);
+                        if (a < alpha) {
+                            alpha = a;
+                            block = k;
+                        }
                     }
                 }
             }
-            if (block >= 0) {
+            if (block >= 0) { /* (none when the step rounds to a full one) */
                 /* Dual step towards lam*, stopped where a multiplier reaches 0. */
                 if (iter >= max_iter) {
                     *iterations = iter;
@@ -690,7 +692,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 }
                 iter++;
                 for (k = 0; k < n; k++) {
-                    w->lam[k] += alpha * (w->lam_star[k] - w->lam[k]);
+                    w->lam[k] += alpha * (ls[k] - w->lam[k]);
                     if (w->lam[k] < 0.0f) {
                         w->lam[k] = 0.0f;
                     }
@@ -700,10 +702,12 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 skip = 0ULL;
                 continue;
             }
-            /* lam* is dual feasible: it and u = Q y are the new iterate. */
-            for (k = 0; k < n; k++) {
-                w->lam[k] = w->lam_star[k] > 0.0f ? w->lam_star[k] : 0.0f;
-            }
+            /* lam* is dual feasible: it and u = Q y are the new iterate (the
+             * entries from n on are 0). */
+            w->lam[0] = ls[0] > 0.0f ? ls[0] : 0.0f;
+            w->lam[1] = ls[1] > 0.0f ? ls[1] : 0.0f;
+            w->lam[2] = ls[2] > 0.0f ? ls[2] : 0.0f;
+            w->lam[3] = ls[3] > 0.0f ? ls[3] : 0.0f;
             {
                 /* u = Q y: only the columns added since the last iterate, unless a
                  * row left (then y changed from its column on: rebuilt). */

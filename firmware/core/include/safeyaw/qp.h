@@ -148,7 +148,6 @@ typedef struct {
     float r[4][4];               /* R: upper triangular, M_W^T = Q R; finite beyond n_act */
     float rinv[4];               /* 1 / R[k][k], 0 from n_act on */
     float y[4];                  /* R^-T d_W */
-    float lam_star[4];           /* equality-constrained multipliers on W */
 } sy_qp_work_t;
 
 typedef struct {
