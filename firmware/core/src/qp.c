@@ -413,16 +413,11 @@ QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc
 }
 
 /* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
-QP_INLINE void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const float *v,
-                       const float *rc, float rho, float lam)
+QP_INLINE void qp_push(sy_qp_work_t *w, int row, float dr, const float *v, const float *rc,
+                       float rho, float lam)
 {
     const int n = w->n_act;
-    int j;
     qp_qr_put(w, n, v, rc, rho, dr);
-    QP_UNROLL(4)
-    for (j = 0; j < 4; j++) {
-        w->am[n][j] = m[j];
-    }
     w->dw[n] = dr;
     w->act[n] = row;
     w->lam[n] = lam;
@@ -431,22 +426,20 @@ QP_INLINE void qp_push(sy_qp_work_t *w, int row, const float *m, float dr, const
 }
 
 /* Drop working-set entry pos, keep the order of the others. Gram-Schmidt is
- * sequential, so only the columns from pos on are refactorised. */
-static void qp_remove(sy_qp_work_t *w, int pos)
+ * sequential, so only the columns from pos on are refactorised (their unit
+ * rows rebuilt by qp_row). */
+static void qp_remove(sy_qp_work_t *w, const sy_qp_problem_t *p, int pos)
 {
-    int k, j;
+    int k;
     w->in_set &= ~(1ULL << w->act[pos]);
     w->n_act--;
     for (k = pos; k < w->n_act; k++) { /* shift entry k + 1 down, refactorise column k */
-        float v[4], rc[4], rho;
+        float m[4], v[4], rc[4], rho;
         w->act[k] = w->act[k + 1];
         w->lam[k] = w->lam[k + 1];
         w->dw[k] = w->dw[k + 1];
-        QP_UNROLL(4)
-        for (j = 0; j < 4; j++) {
-            w->am[k][j] = w->am[k + 1][j];
-        }
-        rho = qp_orth(w, k, w->am[k], v, rc);
+        qp_row(w, p, w->act[k], m);
+        rho = qp_orth(w, k, m, v, rc);
         qp_qr_put(w, k, v, rc, rho, w->dw[k]);
     }
     w->rinv[w->n_act] = 0.0f; /* the unused column gives y = lam* = 0 */
@@ -475,7 +468,7 @@ static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p, int cbf_only)
         qp_row(w, p, row, m);
         rho = qp_orth(w, w->n_act, m, v, rc);
         if (rho > SY_QP_TOL_DEP) {
-            qp_push(w, row, m, qp_rhs(w, p, row), v, rc, rho, 0.0f);
+            qp_push(w, row, qp_rhs(w, p, row), v, rc, rho, 0.0f);
         }
     }
 }
@@ -697,7 +690,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                         w->lam[k] = 0.0f;
                     }
                 }
-                qp_remove(w, block);
+                qp_remove(w, p, block);
                 u_cols = -1;
                 skip = 0ULL;
                 continue;
@@ -771,7 +764,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             qp_row(w, p, add, madd);
             rho = qp_orth(w, n, madd, v, rc);
             if (rho > SY_QP_TOL_DEP && n < 4) {
-                qp_push(w, add, madd, dadd, v, rc, rho, 0.0f);
+                qp_push(w, add, dadd, v, rc, rho, 0.0f);
                 skip = 0ULL;
                 continue;
             }
@@ -827,14 +820,14 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                     }
                 }
                 lam_add += alpha;
-                qp_remove(w, block);
+                qp_remove(w, p, block);
                 u_cols = -1;
                 n = w->n_act;
                 rho = qp_orth(w, n, madd, v, rc);
             }
             if (block >= 0) {
                 skip = 0ULL;
-                qp_push(w, add, madd, dadd, v, rc, rho, lam_add);
+                qp_push(w, add, dadd, v, rc, rho, lam_add);
                 continue;
             }
             /* No row can leave: the ray p (from the current, dual feasible

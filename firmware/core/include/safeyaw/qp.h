@@ -142,7 +142,6 @@ typedef struct {
     int act[4];                  /* working-set row indices */
     int extra;                   /* row added by the next warm start, -1 if none */
     float lam[4];                /* dual iterate on the working set, >= 0 */
-    float am[4][4];              /* unit rows of the working set */
     float dw[4];                 /* their right-hand sides */
     float q[4][4];               /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
     float r[4][4];               /* R: upper triangular, M_W^T = Q R; finite beyond n_act */
