@@ -303,6 +303,28 @@ static void test_workspace_history(void)
     }
 }
 
+/* Values at the input limits are valid even when many are large together (the
+ * quick range check sums them; qp_validate then decides). */
+static void test_large_valid_values(void)
+{
+    sy_qp_problem_t p = base_problem();
+    sy_qp_settings_t s = sy_qp_settings_default();
+    sy_qp_result_t r;
+    int j;
+    for (j = 0; j < 3; j++) {
+        p.mu_min[j] = -SY_QP_MAX_ABS;
+        p.mu_max[j] = SY_QP_MAX_ABS;
+    }
+    p.mu_d[0] = 1.0f;
+    CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_OK);
+    CHECK(r.phase == 0 && r.iterations == 0 && r.mu[0] == 1.0f);
+    add_row(&p, 1.0f, 0.0f, 0.0f, -2.0f); /* mu_0 <= -2 */
+    CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_OK);
+    CHECK_NEAR(r.mu[0], -2.0f, 1e-5);
+    p.mu_max[2] = 2.0f * SY_QP_MAX_ABS; /* beyond the limit: still rejected */
+    CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_ERR_RANGE);
+}
+
 int main(void)
 {
     test_unconstrained();
@@ -316,5 +338,6 @@ int main(void)
     test_invalid_inputs();
     test_batch();
     test_workspace_history();
+    test_large_valid_values();
     return check_report("test_qp");
 }

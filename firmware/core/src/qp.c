@@ -132,9 +132,7 @@ static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t 
     return SY_OK;
 }
 
-/* Range checks on bit patterns: for a positive finite bound B, |x| <= B iff
- * (bits(x) without the sign) <= bits(B), false for NaN. qp_above returns a
- * value with the top bit set when |x| > B: OR them, test once. */
+/* The bit pattern of *x (for the weight checks below). */
 QP_INLINE uint32_t qp_bits(const float *x)
 {
     uint32_t u;
@@ -142,19 +140,21 @@ QP_INLINE uint32_t qp_bits(const float *x)
     return u;
 }
 
-QP_INLINE uint32_t qp_above(const float *x, int n, uint32_t bound_bits)
+/* sum |x_i|: NaN or inf for any non-finite x_i. */
+QP_INLINE float qp_abs_sum(const float *x, int n)
 {
-    uint32_t flags = 0;
+    float s = 0.0f;
     int i;
     QP_UNROLL(3)
     for (i = 0; i < n; i++) {
-        flags |= bound_bits - (qp_bits(&x[i]) & 0x7fffffffu);
+        s += fabsf(x[i]);
     }
-    return flags;
+    return s;
 }
 
 /* Top bit set unless lo <= w <= hi, for bit patterns of positive finite
- * bounds: negative w (sign bit) fails one of the two differences, NaN too. */
+ * bounds (positive floats order as their bit patterns): negative w (sign
+ * bit) fails one of the two differences, NaN too. */
 QP_INLINE uint32_t qp_outside(const float *w, uint32_t lo_bits, uint32_t hi_bits)
 {
     const uint32_t b = qp_bits(w);
@@ -162,21 +162,23 @@ QP_INLINE uint32_t qp_outside(const float *w, uint32_t lo_bits, uint32_t hi_bits
 }
 
 /* The checks of qp_validate on everything but the CBF rows, without early
- * exits: 1 if they pass (then qp_validate passes iff the rows do). */
+ * exits: 1 if they pass. 0 when one fails or the bounded values are large
+ * together (their sum above 1e6): then qp_validate decides. */
 static int qp_scalars_ok(const sy_qp_problem_t *p, const sy_qp_settings_t *settings)
 {
-    static const float bounds[3] = {SY_QP_MAX_ABS, SY_QP_WEIGHT_MIN, SY_QP_WEIGHT_MAX};
-    const uint32_t abs_max = qp_bits(&bounds[0]), w_min = qp_bits(&bounds[1]),
-                   w_max = qp_bits(&bounds[2]);
+    static const float bounds[2] = {SY_QP_WEIGHT_MIN, SY_QP_WEIGHT_MAX};
+    const uint32_t w_min = qp_bits(&bounds[0]), w_max = qp_bits(&bounds[1]);
     const float *h = p->h_diag;
-    uint32_t flags = qp_above(p->a_clf, 3, abs_max) | qp_above(&p->b_clf, 1, abs_max) |
-                     qp_above(p->mu_d, 3, abs_max) | qp_above(p->mu_min, 3, abs_max) |
-                     qp_above(p->mu_max, 3, abs_max) | qp_outside(&p->xi, w_min, w_max) |
-                     qp_outside(&h[0], w_min, w_max) | qp_outside(&h[1], w_min, w_max) |
-                     qp_outside(&h[2], w_min, w_max);
+    /* Every |x| <= 1e6 when their sum is (false for NaN and inf); a larger sum
+     * of valid values only takes the slow path (qp_validate). */
+    const float size = qp_abs_sum(p->a_clf, 3) + fabsf(p->b_clf) + qp_abs_sum(p->mu_d, 3) +
+                       qp_abs_sum(p->mu_min, 3) + qp_abs_sum(p->mu_max, 3);
+    uint32_t flags = qp_outside(&p->xi, w_min, w_max) | qp_outside(&h[0], w_min, w_max) |
+                     qp_outside(&h[1], w_min, w_max) | qp_outside(&h[2], w_min, w_max);
     float hmin = h[0] < h[1] ? h[0] : h[1], hmax = h[0] < h[1] ? h[1] : h[0];
     int ok = (unsigned)p->n_cbf <= SY_MAX_OBSTACLES &&
-             (unsigned)(settings->max_iter - 1) < SY_QP_MAX_ITER_CAP && !(flags >> 31);
+             (unsigned)(settings->max_iter - 1) < SY_QP_MAX_ITER_CAP && !(flags >> 31) &&
+             size <= SY_QP_MAX_ABS;
     hmin = h[2] < hmin ? h[2] : hmin;
     hmax = h[2] > hmax ? h[2] : hmax;
     ok &= (p->mu_min[0] <= p->mu_max[0]) & (p->mu_min[1] <= p->mu_max[1]) &
@@ -1048,7 +1050,9 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
      * any failure is classified by the full qp_validate. */
     if (!qp_scalars_ok(problem, settings)) {
         st = qp_validate(problem, settings);
-        return st != SY_OK ? st : SY_ERR_RANGE;
+        if (st != SY_OK) {
+            return st;
+        }
     }
     n = problem->n_cbf;
     /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
