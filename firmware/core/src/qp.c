@@ -626,7 +626,6 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
      * (zeros here, then values of earlier working sets; qp_qr_put writes a
      * column, qp_remove clears the one it frees). */
     w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
-    w->dw[0] = w->dw[1] = w->dw[2] = w->dw[3] = 0.0f;
     w->y[0] = w->y[1] = w->y[2] = w->y[3] = 0.0f;
     w->rinv[0] = w->rinv[1] = w->rinv[2] = w->rinv[3] = 0.0f;
     w->u[0] = w->u[1] = w->u[2] = w->u[3] = 0.0f;
@@ -958,27 +957,23 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
     res->cbf_violation = viol > -FLT_MAX ? viol : 0.0f;
 }
 
-/* What the CBF rows tell before any solve. */
-typedef struct {
-    int in_range;      /* the range checks (as sums) pass; else qp_validate decides */
-    int feasible;      /* mu_d satisfies every non-null row */
-    int null_violated; /* a constant row 0 <= b_k < 0 */
-    int box_row;       /* the first row violated everywhere in the box, -1 if none */
-} qp_rows_t;
+/* What the CBF rows tell before any solve (flags of qp_rows). */
+#define QP_ROWS_IN_RANGE      1 /* the range checks (as sums) pass; else qp_validate decides */
+#define QP_ROWS_FEASIBLE      2 /* mu_d satisfies every non-null row */
+#define QP_ROWS_NULL_VIOLATED 4 /* a constant row 0 <= b_k < 0 */
 
 /* Per row, once for all phases: 1/|A_k| and the unit slack c_k at mu_d into
  * the workspace. A row with c_k < outside (the distance from mu_d to the box)
  * may be violated everywhere in the box (the minimum over the box of
  * n_k . (mu - mu_d) is at most outside): only those rows are tested. */
-__attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
-                                                   const sy_qp_problem_t *problem, float outside)
+__attribute__((noinline)) static int qp_rows(sy_qp_work_t *work, const sy_qp_problem_t *problem,
+                                             float outside)
 {
     /* mu_d in registers: the stores to work could alias the problem. */
     const float md0 = problem->mu_d[0], md1 = problem->mu_d[1], md2 = problem->mu_d[2];
     const int n = problem->n_cbf;
     float norm2_sum = 0.0f, b_sum = 0.0f, c_min = FLT_MAX;
-    int c_min_row = -1;
-    qp_rows_t rows = {0, 1, 0, -1};
+    int c_min_row = -1, box_row = -1, feasible = 1, null_violated = 0;
     int k = 0;
     if (n > 0) {
         do { /* (do-while: -Os would test at the top and branch back at the end) */
@@ -999,7 +994,7 @@ __attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
                     fabsf(a2) < SY_QP_NULL_ROW) {
                     work->inv[k] = 0.0f;
                     work->c[k] = FLT_MAX;
-                    rows.null_violated |= b < 0.0f;
+                    null_violated |= b < 0.0f;
                     continue; /* (to the test of the do-while) */
                 }
                 /* 1e-9 <= max |A_kj| <= 1e6: the squares neither overflow nor underflow. */
@@ -1013,18 +1008,18 @@ __attribute__((noinline)) static qp_rows_t qp_rows(sy_qp_work_t *work,
                 c_min_row = k;
             }
             if (c < outside) { /* (outside >= 0) */
-                rows.feasible &= c >= 0.0f;
-                if (rows.box_row < 0 &&
-                    qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
-                    rows.box_row = k;
+                feasible &= c >= 0.0f;
+                if (box_row < 0 && qp_box_infeasible(problem, a, b - dot, fabsf(b) + fabsf(dot))) {
+                    box_row = k;
                 }
             }
         } while (++k < n);
     }
     work->c[n] = -FLT_MAX; /* sentinel of the screening loop in qp_most_violated */
-    rows.in_range = norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS;
     work->c_min_row = c_min_row;
-    return rows;
+    work->box_row = box_row;
+    return (norm2_sum <= SY_QP_MAX_ABS * SY_QP_MAX_ABS && b_sum <= SY_QP_MAX_ABS) |
+           (feasible ? QP_ROWS_FEASIBLE : 0) | (null_violated ? QP_ROWS_NULL_VIOLATED : 0);
 }
 
 sy_qp_settings_t sy_qp_settings_default(void)
@@ -1040,7 +1035,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     sy_status_t st;
     int n, k, j, it = 0, total = 0;
     int fast;
-    qp_rows_t rows;
+    int rows, box_row, null_violated;
     float mu[3];
     float outside = 0.0f;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
@@ -1072,14 +1067,16 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         outside = inside ? 0.0f : sqrtf(outside);
     }
     rows = qp_rows(work, problem, outside);
-    fast &= rows.feasible;
-    if (!rows.in_range) {
+    fast &= (rows & QP_ROWS_FEASIBLE) != 0;
+    box_row = work->box_row;
+    null_violated = (rows & QP_ROWS_NULL_VIOLATED) != 0;
+    if (!(rows & QP_ROWS_IN_RANGE)) {
         st = qp_validate(problem, settings);
         if (st != SY_OK) {
             return st;
         }
     }
-    if (fast && !rows.null_violated) {
+    if (fast && !null_violated) {
         for (k = 0; k < n; k++) {
             result->lambda_cbf[k] = 0.0f;
             result->active_cbf[k] = 0;
@@ -1108,17 +1105,17 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
      * constant row 0 <= b_k < 0, or a row violated everywhere in the box). */
     work->extra = -1;
     work->n_act = 0;
-    if (rows.box_row >= 0) {
+    if (box_row >= 0) {
         /* Phase 1 starts from the row and the box corner that certify it. */
-        work->act[work->n_act++] = rows.box_row;
+        work->act[work->n_act++] = box_row;
         for (j = 0; j < 3; j++) {
-            const float a = problem->a_cbf[rows.box_row][j];
+            const float a = problem->a_cbf[box_row][j];
             if (a != 0.0f) {
                 work->act[work->n_act++] = a > 0.0f ? ROW_LOWER(n, j) : ROW_UPPER(n, j);
             }
         }
     }
-    if (!rows.null_violated && rows.box_row < 0) {
+    if (!null_violated && box_row < 0) {
         qp_setup_main(work, problem, 0.0f, 1); /* rho_k computed here */
         st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
         total = it;
@@ -1168,7 +1165,7 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
                     problem->b_clf
                 ? ROW_CLF(n)
                 : -1;
-        qp_setup_main(work, problem, relax, rows.null_violated || rows.box_row >= 0);
+        qp_setup_main(work, problem, relax, null_violated || box_row >= 0);
         st = qp_ldp(work, problem, settings->max_iter, 2, 1, &it);
         total += it;
         if (st == SY_OK) {

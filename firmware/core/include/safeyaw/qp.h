@@ -138,6 +138,7 @@ typedef struct {
     float u[4];                  /* LDP primal iterate */
     unsigned long long in_set;   /* bit i: row i is in the working set */
     int c_min_row;               /* non-null row of least c_k (first of ties), -1 if none */
+    int box_row;                 /* first row violated everywhere in the box, -1 if none */
     int n_act;                   /* working-set size, [0, 4] */
     int act[4];                  /* working-set row indices */
     int extra;                   /* row added by the next warm start, -1 if none */
