@@ -224,15 +224,15 @@ static int qp_box_infeasible(const sy_qp_problem_t *p, const float *a, float sla
 }
 
 /* The fixed rows of a phase (0 CLF, 1-3 upper box, 4-6 lower box, 7 delta):
- * the CLF row and delta >= 0 only in the main phases (clf = 1; sclf = 0 marks
+ * the CLF row and delta >= 0 only in the main phases (clf = 1; clf_inv = 0 marks
  * them unused). The CLF row g . x <= b_clf, g = (a_clf, -1), has unit row
- * (g .* xs)/s and d = (b_clf - g . x0)/s with s = sclf = |g .* xs| > 0; the
+ * (g .* xs)/s and d = (b_clf - g . x0)/s with s = 1/clf_inv = |g .* xs| > 0; the
  * box and delta rows are +-e_j (qp_row), scale xs_j, d = (+-bound -+ x0_j) /
  * xs_j. */
 static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
 {
     int j;
-    w->sclf = 0.0f;
+    w->clf_inv = 0.0f;
     w->dfix[ROW_CLF(0)] = 0.0f;
     if (clf) {
         /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
@@ -240,7 +240,7 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
         const float v0 = g[0] * w->xs[0], v1 = g[1] * w->xs[1], v2 = g[2] * w->xs[2];
         const float v3 = -w->xs[3];
         const float sc = sqrtf(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3), inv = 1.0f / sc;
-        w->sclf = sc;
+        w->clf_inv = inv;
         w->mclf[0] = v0 * inv;
         w->mclf[1] = v1 * inv;
         w->mclf[2] = v2 * inv;
@@ -353,7 +353,7 @@ QP_INLINE float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 {
     const int f = i - p->n_cbf;
-    return f < 0 ? w->inv[i] > 0.0f : (f != ROW_CLF(0) && f != ROW_DELTA(0)) || w->sclf > 0.0f;
+    return f < 0 ? w->inv[i] > 0.0f : (f != ROW_CLF(0) && f != ROW_DELTA(0)) || w->clf_inv > 0.0f;
 }
 
 /* Orthogonalise v_in against q[0..n-1]: v = residual, rc = Q^T v_in; the
@@ -511,7 +511,7 @@ QP_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsig
 {
     const float u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3];
     const float *d = w->dfix;
-    if (w->sclf > 0.0f) {
+    if (w->clf_inv > 0.0f) {
         const float *mi = w->mclf;
         const float t0 = mi[0] * u0, t1 = mi[1] * u1, t2 = mi[2] * u2, t3 = mi[3] * u3;
         const float viol = t0 + t1 + t2 + t3 - d[ROW_CLF(0)];
@@ -524,7 +524,7 @@ QP_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsig
     qp_pick_bound(n, 0, u0, d, excl, worst, add);
     qp_pick_bound(n, 1, u1, d, excl, worst, add);
     qp_pick_bound(n, 2, u2, d, excl, worst, add);
-    if (w->sclf > 0.0f && -u3 > *worst) {
+    if (w->clf_inv > 0.0f && -u3 > *worst) {
         qp_pick(ROW_DELTA(n), -u3, fabsf(u3), excl, worst, add);
     }
 }
@@ -938,13 +938,13 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
                 res->lambda_cbf[row] = w->lam[k] * qp_rho(w, row) * w->inv[row];
                 res->active_cbf[res->n_active_cbf++] = row;
             } else {
-                /* scale: the CLF's sclf, xs_j of a box or the delta row */
+                /* 1/scale: the CLF's, 1/xs_j of a box or the delta row */
                 const int f = row - n;
-                const float s = f == ROW_CLF(0)       ? w->sclf
-                                : f < ROW_LOWER(0, 0) ? w->xs[f - ROW_UPPER(0, 0)]
-                                : f < ROW_DELTA(0)    ? w->xs[f - ROW_LOWER(0, 0)]
-                                                      : w->xs[3];
-                float nu = s > 0.0f ? w->lam[k] / s : 0.0f;
+                const float is = f == ROW_CLF(0)       ? w->clf_inv
+                                 : f < ROW_LOWER(0, 0) ? w->sh[f - ROW_UPPER(0, 0)]
+                                 : f < ROW_DELTA(0)    ? w->sh[f - ROW_LOWER(0, 0)]
+                                                       : w->sh[3];
+                const float nu = w->lam[k] * is;
                 if (row == ROW_CLF(n)) {
                     res->lambda_clf = nu;
                     res->clf_active = 1;

@@ -134,7 +134,7 @@ typedef struct {
     float rho[SY_MAX_OBSTACLES]; /* |A_k|/|A_k .* xs| of the main phases, unequal h_diag */
     float dfix[8];               /* LDP right-hand sides of the fixed rows */
     float mclf[4];               /* unit LDP row of the CLF (the box rows are +-e_j) */
-    float sclf;                  /* scale |g .* xs| of the CLF row; 0: unused in this phase */
+    float clf_inv;               /* 1/|g .* xs| of the CLF row; 0: unused in this phase */
     float u[4];                  /* LDP primal iterate */
     unsigned long long in_set;   /* bit i: row i is in the working set */
     int c_min_row;               /* non-null row of least c_k (first of ties), -1 if none */
