@@ -988,7 +988,7 @@ __attribute__((noinline)) static int qp_rows(sy_qp_work_t *work, const sy_qp_pro
             b_sum += fabsf(b);
             /* Rows of unit length to rounding (as from sy_cbf_row) keep their
              * scale: n_k . mu <= c_k is the same row at any positive scale. */
-            if (fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL) {
+            if (QP_UNLIKELY(fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL)) {
                 /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
                 if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
                     fabsf(a2) < SY_QP_NULL_ROW) {
