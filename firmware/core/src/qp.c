@@ -636,7 +636,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         w->in_set = 0ULL;
     }
     u_cols = w->n_act > 0 ? -1 : 0;
-    origin = !warm && w->rho0 > 0.0f && w->beta == 0.0f;
+    origin = !warm && w->rho0 > 0.0f; /* (a cold start is the direct solve: beta = 0) */
     for (;;) {
         int n = w->n_act;
         int k, i;
@@ -650,10 +650,12 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
              * R lam* = -y, u = Q y. From 2 rows on written out for 4 columns: those
              * from n on have y = rinv = 0 and finite entries, so lam* = 0 there. */
             float ls[4]; /* lam* */
+            int negative;
             if (n <= 1) {
                 ls[0] = -w->y[0] * w->rinv[0];
                 ls[1] = ls[2] = ls[3] = 0.0f;
-                scale = fabsf(ls[0]);
+                tol = SY_QP_TOL_REL * fabsf(ls[0]) + SY_QP_TOL_ABS;
+                negative = ls[0] < -tol;
             } else {
                 float (*const r)[4] = w->r;
                 const float *ri = w->rinv;
@@ -664,9 +666,10 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
                 ls[0] = (-y0 - r[0][1] * ls[1] - r[0][2] * ls[2] - r[0][3] * ls[3]) * ri[0];
                 scale =
                     qp_max(qp_max(fabsf(ls[0]), fabsf(ls[1])), qp_max(fabsf(ls[2]), fabsf(ls[3])));
+                tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
+                negative = (ls[0] < -tol) | (ls[1] < -tol) | (ls[2] < -tol) | (ls[3] < -tol);
             }
-            tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
-            if ((ls[0] < -tol) | (ls[1] < -tol) | (ls[2] < -tol) | (ls[3] < -tol)) {
+            if (negative) {
                 /* the entries from n on are 0: a blocking row is in W */
                 for (k = 0; k < n; k++) {
                     if (ls[k] < -tol) {
