@@ -6,13 +6,18 @@
  *              mu_min <= mu <= mu_max, delta >= 0
  *
  * Fast path: if mu_d (delta = 0) satisfies every row it is the optimum and is
- * returned at once (status SY_OK, 0 iterations).
+ * returned at once (status SY_OK, 0 iterations). Infeasible on its face: a
+ * constant row 0 <= b_k < 0, or a CBF row violated everywhere in the box (its
+ * minimum over the box, taken per coordinate, above b_k by more than
+ * SY_QP_TOL_BOX of its terms): the direct solve is skipped and the fallback
+ * starts at once, phase 1 from that row and the box corner that certifies it.
  * Method: an exact dual active-set method on the least-distance form of the
  * problem. With u = diag(h, xi)^(1/2) (x - x0), x = (mu, delta), x0 = (mu_d, 0),
  * the QP is min 1/2 |u|^2 s.t. M u <= d, rows of M scaled to unit length. The
  * working set (at most 4 linearly independent rows) is kept as a QR
- * factorisation M_W^T = Q R (Gram-Schmidt, orthogonalised twice), rebuilt when
- * a row leaves, so the conditioning is that of M_W, not of its Gram matrix.
+ * factorisation M_W^T = Q R (Gram-Schmidt, a second pass when the first
+ * cancelled more than half the squared norm), refactorised from a leaving row
+ * on, so the conditioning is that of M_W, not of its Gram matrix.
  * Linearly dependent additions take the dual step that keeps u fixed (the
  * added row's multiplier pending until it is independent of what is left); a
  * dependent row with no positive coefficient is a Farkas certificate, and the
@@ -28,17 +33,21 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 450 B on Cortex-M4 (-Os); workspace 840 B.
- * Speed (exact, the result does not depend on them): 1/|A_k| and the unit
- * slack c_k = (b_k - A_k . mu_d)/|A_k| are computed once per solve, in the
- * validation loop; every phase's CBF rows are an affine map of them (no
- * per-row setup per phase), and a row's unit LDP row is formed only when it
- * enters the working set; a CBF row whose c_k exceeds the largest value its
- * unit row can take at u is skipped unevaluated (far obstacles cost one
- * compare per pass); a removal refactorises only the columns after it; the
- * fallback phases start from the previous phase's working set (rows with
- * negative multipliers leave at the first pass), phase 1 with the row of the
- * Farkas certificate added and phase 2 with the CLF row added when mu1
+ * FLT_EPSILON. Stack: under 420 B on Cortex-M4 (-Os); workspace 752 B.
+ * Speed (exact up to rounding, the optimum does not depend on them): 1/|A_k|
+ * and the unit slack c_k = (b_k - A_k . mu_d)/|A_k| are computed once per
+ * solve, in the validation loop (rows of unit length to SY_QP_UNIT_TOL, as from
+ * sy_cbf_row, keep their scale: the same row); every phase's CBF rows are an
+ * affine map of them (no per-row setup per phase), and a row's unit LDP row
+ * is formed only when it enters the working set; the first pass of the direct
+ * solve (u = 0, equal weights) takes the row of least c_k from that loop; a
+ * CBF row whose c_k exceeds the largest value its unit row can take at u is
+ * skipped unevaluated (far obstacles cost one compare per pass); y = R^-T d_W
+ * and u = Q y are updated column by column; the fallback phases start from
+ * the previous phase's working set (rows with negative multipliers leave at
+ * the first pass): phase 1 with the row of the Farkas certificate added,
+ * phase 2 from phase 1's CBF rows only (its box corner rows, dependent in the
+ * (mu, delta) space, are re-added as violated) and with the CLF row when mu1
  * violates it (delta > 0 near mu1).
  *
  * Infeasible problems (status SY_QP_INFEASIBLE). Only the CBF rows and the box
