@@ -177,7 +177,7 @@ static int qp_scalars_ok(const sy_qp_problem_t *p, const sy_qp_settings_t *setti
                      qp_outside(&h[1], w_min, w_max) | qp_outside(&h[2], w_min, w_max);
     float hmin = h[0] < h[1] ? h[0] : h[1], hmax = h[0] < h[1] ? h[1] : h[0];
     int ok = (unsigned)p->n_cbf <= SY_MAX_OBSTACLES &&
-             (unsigned)(settings->max_iter - 1) < SY_QP_MAX_ITER_CAP && !(flags >> 31) &&
+             (unsigned)settings->max_iter - 1u < SY_QP_MAX_ITER_CAP && !(flags >> 31) &&
              size <= SY_QP_MAX_ABS;
     hmin = h[2] < hmin ? h[2] : hmin;
     hmax = h[2] > hmax ? h[2] : hmax;
