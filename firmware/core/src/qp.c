@@ -1134,8 +1134,9 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
     }
 
     /* Fallback, phase 1: least uniform violation inside the box, warm started
-     * from the rows that certified infeasibility (the working set and the row
-     * that could not enter it: phase 1 adds that row first otherwise). */
+     * from the rows that certified infeasibility (the direct solve's working
+     * set and the row that could not enter it, or the pre-check's row and box
+     * corner). */
     {
         float reach = 0.0f, lift, t1, relax, viol, size;
         float mu1[3];
@@ -1161,8 +1162,9 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
 
         /* Phase 2: the original cost with the CBF rows relaxed by relax, warm
-         * started from phase 1's working set, and the CLF row if mu1 violates
-         * it (then delta > 0 near mu1: the row is active). */
+         * started from phase 1's CBF rows (its box rows, dependent on them in
+         * (mu, delta), come back as violated rows), and the CLF row if mu1
+         * violates it (then delta > 0 near mu1: the row is active). */
         work->extra =
             problem->a_clf[0] * mu1[0] + problem->a_clf[1] * mu1[1] + problem->a_clf[2] * mu1[2] >
                     problem->b_clf
