@@ -234,7 +234,7 @@ static void test_invalid_inputs(void)
     s.max_iter = 0;
     CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_ERR_RANGE);
     CHECK(r.status == 77); /* errors leave the result untouched */
-    s.max_iter = INT_MIN; /* no overflow in the range test (fuzz_qp found one) */
+    s.max_iter = INT_MIN;  /* no overflow in the range test (fuzz_qp found one) */
     CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_ERR_RANGE);
     s.max_iter = SY_QP_MAX_ITER_CAP + 1;
     CHECK(sy_qp_solve(&p, &s, &work, &r) == SY_ERR_RANGE);
