@@ -126,7 +126,7 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (840 B); contents are scratch between calls.
+/* Caller-owned workspace (752 B); contents are scratch between calls.
  * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
  * d_k = rho_k (c_k + beta), formed only when needed; of the fixed rows only the
  * CLF row is stored (the box and delta rows are +-e_j). */
@@ -152,11 +152,11 @@ typedef struct {
     int act[4];                  /* working-set row indices */
     int extra;                   /* row added by the next warm start, -1 if none */
     float lam[4];                /* dual iterate on the working set, >= 0 */
-    float dw[4];                 /* their right-hand sides */
+    float dw[4];                 /* right-hand sides of the working-set rows */
     float q[4][4];               /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
     float r[4][4];               /* R: upper triangular, M_W^T = Q R; finite beyond n_act */
     float rinv[4];               /* 1 / R[k][k], 0 from n_act on */
-    float y[4];                  /* R^-T d_W */
+    float y[4];                  /* R^-T d_W, 0 from n_act on */
 } sy_qp_work_t;
 
 typedef struct {
