@@ -32,16 +32,6 @@ QP_INLINE int qp_finite(float x)
 }
 
 /* SY_OK, SY_ERR_NONFINITE or SY_ERR_RANGE for n values bounded by bound. */
-/* 1 if every |v[i]| <= bound (false for NaN): the fast path of validation. */
-QP_INLINE int qp_within(const float *v, int n, float bound)
-{
-    int i, ok = 1;
-    for (i = 0; i < n; i++) {
-        ok &= fabsf(v[i]) <= bound;
-    }
-    return ok;
-}
-
 static sy_status_t qp_check(const float *v, int n, float bound)
 {
     int i;
@@ -89,11 +79,7 @@ static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t 
         sizes[6] = 3;
         groups[7] = p->h_diag;
         sizes[7] = 3;
-        int fast = qp_within(groups[7], 3, FLT_MAX) & (fabsf(p->xi) <= FLT_MAX);
-        for (g = 0; g < 7; g++) {
-            fast &= qp_within(groups[g], sizes[g], SY_QP_MAX_ABS);
-        }
-        for (g = 0; g < 8 && !fast; g++) {
+        for (g = 0; g < 8; g++) {
             if (qp_check(groups[g], sizes[g], FLT_MAX) != SY_OK) {
                 return SY_ERR_NONFINITE;
             }
@@ -101,7 +87,7 @@ static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t 
         if (!qp_finite(p->xi)) {
             return SY_ERR_NONFINITE;
         }
-        for (g = 0; g < 7 && !fast; g++) {
+        for (g = 0; g < 7; g++) {
             st = qp_check(groups[g], sizes[g], SY_QP_MAX_ABS);
             if (st != SY_OK) {
                 return st;
@@ -414,7 +400,8 @@ QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc
     w->y[k] = d * inv;
 }
 
-/* Append row `row` (unit row m, residual v, rc = Q^T m) to the working set. */
+/* Append row `row` (residual v of its unit row m, rc = Q^T m, right-hand side
+ * dr) to the working set. */
 QP_INLINE void qp_push(sy_qp_work_t *w, int row, float dr, const float *v, const float *rc,
                        float rho, float lam)
 {
@@ -608,7 +595,8 @@ static int qp_most_violated_at_origin(const sy_qp_work_t *w, const sy_qp_problem
 /* Dual active-set iteration on min 1/2 |u|^2 s.t. M u <= d (unit rows). On
  * return w->u is the last dual-feasible primal point and w->act/w->lam the
  * working set with its multipliers. warm = 1 starts from the rows in w->act
- * (qp_warm), else from the empty set. feasible = 1 for the fallback phases,
+ * (qp_warm), warm = 2 from their CBF rows only, 0 from the empty set.
+ * feasible = 1 for the fallback phases,
  * feasible by construction: a Farkas certificate there is rounding only. */
 static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_iter, int warm,
                           int feasible, int *iterations)
@@ -912,14 +900,14 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
     return worst;
 }
 
-/* The result at mu. */
-static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
-                    int with_multipliers, sy_qp_result_t *res)
+/* The result at mu, but status, phase, iterations and cbf_relax, given the CBF
+ * violation viol at mu (-FLT_MAX: no rows) and lambda_cbf, active_cbf cleared. */
+static void qp_fill_at(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
+                       int with_multipliers, float viol, sy_qp_result_t *res)
 {
     int n = p->n_cbf;
     int j, k;
     float dv;
-    const float viol = qp_violation(w, p, mu, 0, res);
     QP_UNROLL(4)
     for (j = 0; j < 3; j++) {
         res->mu[j] = mu[j];
@@ -958,6 +946,13 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
         }
     }
     res->cbf_violation = viol > -FLT_MAX ? viol : 0.0f;
+}
+
+/* The result at mu (qp_fill_at after the violation pass, which clears). */
+static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
+                    int with_multipliers, sy_qp_result_t *res)
+{
+    qp_fill_at(w, p, mu, with_multipliers, qp_violation(w, p, mu, 0, res), res);
 }
 
 /* What the CBF rows tell before any solve (flags of qp_rows). */
@@ -1080,26 +1075,17 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
     }
     if (fast && !null_violated) {
+        /* The violation at mu_d is max_k -c_k = -min c_k: no pass over the rows. */
         for (k = 0; k < n; k++) {
             result->lambda_cbf[k] = 0.0f;
             result->active_cbf[k] = 0;
         }
-        for (j = 0; j < 3; j++) {
-            result->mu[j] = problem->mu_d[j];
-            result->mu_qp[j] = 0.0f;
-            result->lambda_box[j] = 0.0f;
-            result->lambda_box[j + 3] = 0.0f;
-        }
-        result->delta = 0.0f;
+        qp_fill_at(work, problem, problem->mu_d, 0,
+                   work->c_min_row >= 0 ? -work->c[work->c_min_row] : -FLT_MAX, result);
         result->cbf_relax = 0.0f;
-        /* max_k (A_k mu_d - b_k)/|A_k| = -min c_k */
-        result->cbf_violation = work->c_min_row >= 0 ? -work->c[work->c_min_row] : 0.0f;
-        result->lambda_clf = 0.0f;
         result->status = SY_OK;
         result->phase = 0;
         result->iterations = 0;
-        result->n_active_cbf = 0;
-        result->clf_active = 0;
         work->n_act = 0;
         return SY_OK;
     }
