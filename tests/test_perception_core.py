@@ -177,6 +177,34 @@ def test_finer_search_grid_converges_to_the_same_maximisers():
     assert same >= 360
 
 
+@pytest.mark.parametrize(("increment_deg", "h_step_deg"), [(9, 9), (3, 9), (18, 9), (36, 4.5)])
+def test_grid_search_values_match_the_general_evaluation(increment_deg, h_step_deg):
+    """The search grid's Gamma (window_dot4: its shared-node loop when grid points are one
+    H step apart, its strided loop when they are several apart) against Gamma from the
+    general evaluation at the same angles (edge weights and interior sums, another
+    formula of the same interpolant): the grid maximum the search reports agrees within
+    1e-5 of it, on 300 flight configurations without rate penalty."""
+    from safeyaw.core._ffi import ffi, lib
+    from safeyaw.core.perception import pois_to_c, search_to_c, sensor_to_c
+
+    rng = np.random.default_rng(int(10 * increment_deg + h_step_deg))
+    search = YawSearch(increment=math.radians(increment_deg), h_step=math.radians(h_step_deg))
+    grid = -math.pi + math.radians(increment_deg) * np.arange(round(360 / increment_deg))
+    worst = 0.0
+    for _ in range(300):
+        pois, sensor, _, psi_prev = flight_config(rng)
+        work = ffi.new("sy_perception_work_t *")
+        result = ffi.new("sy_yaw_result_t *")
+        status = lib.sy_desired_yaw(
+            pois_to_c(pois), sensor_to_c(sensor), search_to_c(search), psi_prev, work, result
+        )
+        assert status == 0
+        expected = np.max(core.objective(grid, pois, sensor, search))
+        worst = max(worst, abs(result.gamma_max - expected) / expected)
+    print(f"increment {increment_deg} deg, H step {h_step_deg} deg: max rel diff {worst:.1e}")
+    assert worst <= 1e-5
+
+
 @pytest.mark.slow
 def test_search_optimality_against_dense_scan():
     """At the default search (9 deg increment, default H step) psi_d is within 0.5 deg of

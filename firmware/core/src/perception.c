@@ -618,36 +618,75 @@ SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
 }
 
 /* The weighted sums, before the factor scale h, at the four windows starting at node
- * `first` and every `advance` nodes after it; four at once share the weight loads. Out
- * of line, so the loop keeps its pointers in registers. */
+ * `first` and every `advance` nodes after it; four at once share the weight loads and,
+ * at advance 1 (the default grids), the node loads too: window j + 1 takes window j's
+ * next node, so blocks of four weights need four node loads, not sixteen. Both loops
+ * add the same products in the same order. Out of line, so the loops keep their
+ * pointers in registers. */
 static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first, int advance,
                                     float out[4])
 {
-    const int m = work->grid_nodes;
-    int f1 = first + advance;
-    f1 -= (f1 >= m) ? m : 0;
-    int f2 = f1 + advance;
-    f2 -= (f2 >= m) ? m : 0;
-    int f3 = f2 + advance;
-    f3 -= (f3 >= m) ? m : 0;
     const float *wd = work->weight_d;
     const int last = work->weight_count - 2;
-    const float *d0 = work->dh + first, *d1 = work->dh + f1;
-    const float *d2 = work->dh + f2, *d3 = work->dh + f3;
-    float s0 = wd[0] * d0[0] + wd[1] * d0[1] + wd[2] * d0[last] + wd[3] * d0[last + 1];
-    float s1 = wd[0] * d1[0] + wd[1] * d1[1] + wd[2] * d1[last] + wd[3] * d1[last + 1];
-    float s2 = wd[0] * d2[0] + wd[1] * d2[1] + wd[2] * d2[last] + wd[3] * d2[last + 1];
-    float s3 = wd[0] * d3[0] + wd[1] * d3[1] + wd[2] * d3[last] + wd[3] * d3[last + 1];
-    const float *h0 = work->h + first, *h1 = work->h + f1;
-    const float *h2 = work->h + f2, *h3 = work->h + f3;
     const float *w = work->weight, *end = w + last + 2;
-    do {
-        const float weight = *w++;
-        s0 += weight * *h0++;
-        s1 += weight * *h1++;
-        s2 += weight * *h2++;
-        s3 += weight * *h3++;
-    } while (w < end);
+    float s0, s1, s2, s3;
+    if (advance == 1) { /* nodes first .. first + last + 4: see the periodic copies */
+        const float *d = work->dh + first, *e = d + last;
+        s0 = wd[0] * d[0] + wd[1] * d[1] + wd[2] * e[0] + wd[3] * e[1];
+        s1 = wd[0] * d[1] + wd[1] * d[2] + wd[2] * e[1] + wd[3] * e[2];
+        s2 = wd[0] * d[2] + wd[1] * d[3] + wd[2] * e[2] + wd[3] * e[3];
+        s3 = wd[0] * d[3] + wd[1] * d[4] + wd[2] * e[3] + wd[3] * e[4];
+        const float *h = work->h + first;
+        for (int blocks = (last + 2) >> 2; blocks > 0; blocks--, w += 4, h += 4) {
+            const float h0 = h[0], h1 = h[1], h2 = h[2], h3 = h[3];
+            const float h4 = h[4], h5 = h[5], h6 = h[6];
+            s0 += w[0] * h0;
+            s1 += w[0] * h1;
+            s2 += w[0] * h2;
+            s3 += w[0] * h3;
+            s0 += w[1] * h1;
+            s1 += w[1] * h2;
+            s2 += w[1] * h3;
+            s3 += w[1] * h4;
+            s0 += w[2] * h2;
+            s1 += w[2] * h3;
+            s2 += w[2] * h4;
+            s3 += w[2] * h5;
+            s0 += w[3] * h3;
+            s1 += w[3] * h4;
+            s2 += w[3] * h5;
+            s3 += w[3] * h6;
+        }
+        for (; w < end; w++, h++) {
+            s0 += w[0] * h[0];
+            s1 += w[0] * h[1];
+            s2 += w[0] * h[2];
+            s3 += w[0] * h[3];
+        }
+    } else {
+        const int m = work->grid_nodes;
+        int f1 = first + advance;
+        f1 -= (f1 >= m) ? m : 0;
+        int f2 = f1 + advance;
+        f2 -= (f2 >= m) ? m : 0;
+        int f3 = f2 + advance;
+        f3 -= (f3 >= m) ? m : 0;
+        const float *d0 = work->dh + first, *d1 = work->dh + f1;
+        const float *d2 = work->dh + f2, *d3 = work->dh + f3;
+        s0 = wd[0] * d0[0] + wd[1] * d0[1] + wd[2] * d0[last] + wd[3] * d0[last + 1];
+        s1 = wd[0] * d1[0] + wd[1] * d1[1] + wd[2] * d1[last] + wd[3] * d1[last + 1];
+        s2 = wd[0] * d2[0] + wd[1] * d2[1] + wd[2] * d2[last] + wd[3] * d2[last + 1];
+        s3 = wd[0] * d3[0] + wd[1] * d3[1] + wd[2] * d3[last] + wd[3] * d3[last + 1];
+        const float *h0 = work->h + first, *h1 = work->h + f1;
+        const float *h2 = work->h + f2, *h3 = work->h + f3;
+        do {
+            const float weight = *w++;
+            s0 += weight * *h0++;
+            s1 += weight * *h1++;
+            s2 += weight * *h2++;
+            s3 += weight * *h3++;
+        } while (w < end);
+    }
     out[0] = s0;
     out[1] = s1;
     out[2] = s2;
@@ -824,9 +863,9 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     }
     /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
      * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
-     * (one more for rounding). */
+     * (one more for rounding); window_dot4 reads 3 nodes past the window. */
     const float spans = 2.0f * work->half_fov_rad / work->step_rad;
-    const int copies = (spans < (float)m) ? (int)spans + 3 : m + 2;
+    const int copies = (spans < (float)m) ? (int)spans + 6 : m + 4;
     for (int j = 0; j < copies; j++) {
         const int node = (j < m) ? j : j - m;
         work->h[m + j] = work->h[node];
@@ -1020,12 +1059,28 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
         for (int i = r; i < steps; i += 4 * period) { /* points i, i + period, ... */
             float sums[4];
             window_dot4(work, first, advance, sums); /* past the last point: discarded */
-            for (int n = 0; n < 4 && i + n * period < steps; n++) {
-                const float gamma = scale * sums[n];
-                grid[i + n * period] = gamma;
-                gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
+            float *out = grid + i;
+            if (i + 3 * period < steps) { /* all four points: written out */
+                const float g0 = scale * sums[0], g1 = scale * sums[1];
+                const float g2 = scale * sums[2], g3 = scale * sums[3];
+                out[0] = g0;
+                out[period] = g1;
+                out[2 * period] = g2;
+                out[3 * period] = g3;
+                const float top01 = (g0 > g1) ? g0 : g1, top23 = (g2 > g3) ? g2 : g3;
+                const float top = (top01 > top23) ? top01 : top23;
+                gamma_max = (top > gamma_max) ? top : gamma_max;
+            } else {
+                for (int n = 0; i + n * period < steps; n++, out += period) {
+                    const float gamma = scale * sums[n];
+                    *out = gamma;
+                    gamma_max = (gamma > gamma_max) ? gamma : gamma_max;
+                }
             }
-            first = (first + 4 * advance) % m;
+            first += 4 * advance;
+            while (first >= m) {
+                first -= m;
+            }
         }
     }
     if (g->penalty > 0.0f) { /* eq. ObjectiveFunction5, in its own pass */
