@@ -761,22 +761,33 @@ static SY_NOINLINE h_sample_t h_node(const h_terms_t *t, const float entry[2])
     return v;
 }
 
-/* Node j midway between samples a and b `span` rad apart: their Hermite cubic's
- * midpoint where the node is more than far_steps H steps from the bearing (at
- * `bearing` steps from node 0), else exact. slope_scale is 1.5 / span. */
-SY_INLINE h_sample_t h_mid(const h_terms_t *t, int j, int stride, float bearing, float turn,
-                           h_sample_t a, h_sample_t b, float span, float slope_scale,
-                           float far_steps)
+/* Steps between node j and the bearing (at `bearing` steps from node 0) around a turn
+ * of `turn` steps. */
+SY_INLINE float node_distance(int j, float bearing, float turn)
 {
-    float distance = fabsf((float)j - bearing);
-    distance = (distance > 0.5f * turn) ? turn - distance : distance;
-    if (distance <= far_steps) {
-        return h_node(t, sy_trig_table[j * stride]);
-    }
+    const float distance = fabsf((float)j - bearing);
+    return (distance > 0.5f * turn) ? turn - distance : distance;
+}
+
+/* The midpoint of the Hermite cubic through samples a and b `span` rad apart;
+ * slope_scale is 1.5 / span. */
+SY_INLINE h_sample_t hermite_mid(h_sample_t a, h_sample_t b, float span, float slope_scale)
+{
     h_sample_t v;
     v.h = 0.5f * (a.h + b.h) + 0.125f * span * (a.dh - b.dh);
     v.dh = slope_scale * (b.h - a.h) - 0.25f * (a.dh + b.dh);
     return v;
+}
+
+/* Node j midway between samples a and b: their Hermite midpoint where the node is more
+ * than far_steps H steps from the bearing (`distance` steps away), else exact. */
+SY_INLINE h_sample_t h_mid(const h_terms_t *t, int j, int stride, float distance, h_sample_t a,
+                           h_sample_t b, float span, float slope_scale, float far_steps)
+{
+    if (distance <= far_steps) {
+        return h_node(t, sy_trig_table[j * stride]);
+    }
+    return hermite_mid(a, b, span, slope_scale);
 }
 
 SY_INLINE void h_add(float *h, float *dh, int j, h_sample_t v)
@@ -805,16 +816,26 @@ static void sample_point(const h_terms_t *t, float *h, float *dh, int m, int str
             h_add(h, dh, b + block, end);
         }
         if (block == 4) {
+            const float centre_distance = node_distance(b + 2, bearing, turn);
             const h_sample_t centre =
-                h_mid(t, b + 2, stride, bearing, turn, start, end, 4.0f * step, scale4, far4);
+                h_mid(t, b + 2, stride, centre_distance, start, end, 4.0f * step, scale4, far4);
             h_add(h, dh, b + 2, centre);
-            h_add(h, dh, b + 1,
-                  h_mid(t, b + 1, stride, bearing, turn, start, centre, 2.0f * step, scale2, far2));
-            h_add(h, dh, b + 3,
-                  h_mid(t, b + 3, stride, bearing, turn, centre, end, 2.0f * step, scale2, far2));
+            h_sample_t low, high;
+            if (centre_distance <= far2 + 1.5f) { /* else both quarters are farther than far2 */
+                low = h_mid(t, b + 1, stride, node_distance(b + 1, bearing, turn), start, centre,
+                            2.0f * step, scale2, far2);
+                high = h_mid(t, b + 3, stride, node_distance(b + 3, bearing, turn), centre, end,
+                             2.0f * step, scale2, far2);
+            } else {
+                low = hermite_mid(start, centre, 2.0f * step, scale2);
+                high = hermite_mid(centre, end, 2.0f * step, scale2);
+            }
+            h_add(h, dh, b + 1, low);
+            h_add(h, dh, b + 3, high);
         } else if (block == 2) {
             h_add(h, dh, b + 1,
-                  h_mid(t, b + 1, stride, bearing, turn, start, end, 2.0f * step, scale2, far2));
+                  h_mid(t, b + 1, stride, node_distance(b + 1, bearing, turn), start, end,
+                        2.0f * step, scale2, far2));
         }
         start = end;
     }
