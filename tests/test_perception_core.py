@@ -232,6 +232,52 @@ def test_no_points_keeps_previous_yaw():
     assert core.desired_yaw(empty, sensor, YawSearch(), -math.pi)[0] == pytest.approx(math.pi)
 
 
+@pytest.mark.parametrize("zero_alpha", ["none", "first", "all"])
+def test_objective_does_not_depend_on_prior_workspace_contents(zero_alpha):
+    """sy_objective_prepare overwrites every H sample it later reads: a workspace filled
+    with NaN bit patterns (and one left over from another problem) gives the same Gamma,
+    bit for bit, as a zeroed one; also when the first points have alpha = 0 (the first
+    point sampled stores its samples, the others add) and when every point does (Gamma
+    is 0). Both H grids that split into blocks of 4 and of 2 nodes."""
+    from safeyaw.core._ffi import ffi, lib
+    from safeyaw.core.perception import pois_to_c, search_to_c, sensor_to_c
+
+    rng = np.random.default_rng(31)
+    psi = np.linspace(-3.1, 3.1, 61).astype(np.float32)
+    for h_step in (9.0, 12.0):  # 40 nodes (blocks of 4), 30 nodes (blocks of 2)
+        search = YawSearch(h_step=math.radians(h_step))
+        for _ in range(20):
+            pois, sensor, _, _ = flight_config(rng, max_points=6)
+            alpha = np.array(pois.alpha)
+            alpha[: {"none": 0, "first": 2, "all": len(alpha)}[zero_alpha]] = 0.0
+            pois = PointsOfInterest(pois.r, pois.theta, alpha, pois.beta)
+            results = []
+            for fill in (b"\x00", b"\xff", None):
+                work = ffi.new("sy_perception_work_t *")
+                if fill is not None:
+                    ffi.memmove(work, fill * ffi.sizeof(work[0]), ffi.sizeof(work[0]))
+                else:  # left over from another problem
+                    other, other_sensor, _, _ = flight_config(rng, max_points=6)
+                    lib.sy_objective_prepare(
+                        pois_to_c(other), sensor_to_c(other_sensor), search_to_c(search), work
+                    )
+                c_pois, c_sensor, c_search = (
+                    pois_to_c(pois),
+                    sensor_to_c(sensor),
+                    search_to_c(search),
+                )
+                assert lib.sy_objective_prepare(c_pois, c_sensor, c_search, work) == 0
+                gamma = np.empty_like(psi)
+                buf_in = ffi.cast("float *", ffi.from_buffer(psi))
+                buf_out = ffi.cast("float *", ffi.from_buffer(gamma))
+                assert lib.sy_objective_eval(work, buf_in, len(psi), buf_out) == 0
+                results.append(gamma)
+            assert np.all(np.isfinite(results[0]))
+            assert all(np.array_equal(results[0], r) for r in results[1:])
+            if zero_alpha == "all":
+                assert np.all(results[0] == 0.0)
+
+
 def test_penalty_is_wrapped_across_pi():
     """A peak just past -pi seen from psi_prev just below +pi is 2 deg away, not 358."""
     sensor = Sensor(math.radians(30), math.radians(40), 3.0)

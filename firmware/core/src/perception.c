@@ -790,36 +790,37 @@ SY_INLINE h_sample_t h_mid(const h_terms_t *t, int j, int stride, float distance
     return hermite_mid(a, b, span, slope_scale);
 }
 
-SY_INLINE void h_add(float *h, float *dh, int j, h_sample_t v)
+/* Store a sample (the first point) or add it (the others). */
+SY_INLINE void h_add(float *h, float *dh, int j, h_sample_t v, int add)
 {
-    h[j] += v.h;
-    dh[j] += v.dh;
+    h[j] = add ? h[j] + v.h : v.h;
+    dh[j] = add ? dh[j] + v.dh : v.dh;
 }
 
 /* Add point t's H and dH/dtheta to the M nodes: blocks of 4 nodes (2 if M is not a
  * multiple of 4, 1 if M is odd) with exact ends. The point's bearing is `bearing` H
  * steps from node 0, in [0, M]. */
-static void sample_point(const h_terms_t *t, float *h, float *dh, int m, int stride, float step,
-                         float bearing)
+SY_INLINE void sample_point(const h_terms_t *t, float *h, float *dh, int m, int stride, float step,
+                            float bearing, int add)
 {
     const int block = (m % 4 == 0) ? 4 : (m % 2 == 0) ? 2 : 1;
     const float turn = (float)m;
     const float far2 = (float)SY_FAR_STEPS_2, far4 = (float)SY_FAR_STEPS_4;
     const float scale2 = 1.5f / (2.0f * step), scale4 = 1.5f / (4.0f * step);
     const h_sample_t first = h_node(t, sy_trig_table[0]);
-    h_add(h, dh, 0, first);
+    h_add(h, dh, 0, first, add);
     h_sample_t start = first;
     for (int b = 0; b < m; b += block) {
         const int wraps = b + block == m; /* the block ends on node 0 again */
         const h_sample_t end = wraps ? first : h_node(t, sy_trig_table[(b + block) * stride]);
         if (!wraps) {
-            h_add(h, dh, b + block, end);
+            h_add(h, dh, b + block, end, add);
         }
         if (block == 4) {
             const float centre_distance = node_distance(b + 2, bearing, turn);
             const h_sample_t centre =
                 h_mid(t, b + 2, stride, centre_distance, start, end, 4.0f * step, scale4, far4);
-            h_add(h, dh, b + 2, centre);
+            h_add(h, dh, b + 2, centre, add);
             h_sample_t low, high;
             if (centre_distance <= far2 + 1.5f) { /* else both quarters are farther than far2 */
                 low = h_mid(t, b + 1, stride, node_distance(b + 1, bearing, turn), start, centre,
@@ -830,12 +831,13 @@ static void sample_point(const h_terms_t *t, float *h, float *dh, int m, int str
                 low = hermite_mid(start, centre, 2.0f * step, scale2);
                 high = hermite_mid(centre, end, 2.0f * step, scale2);
             }
-            h_add(h, dh, b + 1, low);
-            h_add(h, dh, b + 3, high);
+            h_add(h, dh, b + 1, low, add);
+            h_add(h, dh, b + 3, high, add);
         } else if (block == 2) {
             h_add(h, dh, b + 1,
                   h_mid(t, b + 1, stride, node_distance(b + 1, bearing, turn), start, end,
-                        2.0f * step, scale2, far2));
+                        2.0f * step, scale2, far2),
+                  add);
         }
         start = end;
     }
@@ -871,8 +873,7 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     work->quality = sensor->quality;
     work->interior_span[0] = work->interior_span[1] = -1; /* no interior sums kept */
     work->interior_next = 0;
-    memset(work->h, 0, (size_t)m * sizeof work->h[0]);
-    memset(work->dh, 0, (size_t)m * sizeof work->dh[0]);
+    int sampled = 0; /* the first point stores its samples, the others add theirs */
     for (int k = 0; k < pois->count; k++) {
         if (pois->alpha[k] == 0.0f) {
             continue;
@@ -880,7 +881,16 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
         h_terms_t t;
         h_terms(pois, k, sensor->range_m, &t);
         const float bearing = (sy_wrap_pi(pois->theta_rad[k]) + SY_PI) / work->step_rad;
-        sample_point(&t, work->h, work->dh, m, stride, work->step_rad, bearing);
+        if (sampled) {
+            sample_point(&t, work->h, work->dh, m, stride, work->step_rad, bearing, 1);
+        } else {
+            sample_point(&t, work->h, work->dh, m, stride, work->step_rad, bearing, 0);
+        }
+        sampled = 1;
+    }
+    if (!sampled) {
+        memset(work->h, 0, (size_t)m * sizeof work->h[0]);
+        memset(work->dh, 0, (size_t)m * sizeof work->dh[0]);
     }
     /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
      * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
