@@ -254,12 +254,18 @@ sy_status_t sy_density(const sy_pois_t *pois, const float *r_m, const float *the
     return SY_OK;
 }
 
-/* 1 / (1 - cos kappa) as 1 / (2 sin^2(kappa / 2)): no cancellation for small kappa. */
-static float quality_scale(float kappa_rad)
+/* sin^2(kappa / 2) = (1 - cos kappa) / 2, without cancellation for small kappa. */
+static float half_versine(float kappa_rad)
 {
     float c, s;
     sy_sincos(0.5f * kappa_rad, &c, &s);
-    return 0.5f / (s * s);
+    return s * s;
+}
+
+/* 1 / (1 - cos kappa) */
+static float quality_scale(float kappa_rad)
+{
+    return 0.5f / half_versine(kappa_rad);
 }
 
 /* Eq. PolarQualityFunction as sin((kappa+d)/2) sin((kappa-d)/2) / sin^2(kappa/2), the
@@ -464,6 +470,7 @@ SY_INLINE grid_point_t locate_angle(const sy_perception_work_t *work, float thet
  * (w'(v) . (g_B ..) - w'(u) . (g_A ..)) / h. */
 typedef struct {
     float cos_psi, sin_psi;
+    int quanta;          /* psi = -pi + quanta table steps on grid windows, else -1 */
     grid_point_t lo, hi; /* the window edges */
 } window_t;
 
@@ -549,8 +556,7 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win,
 static void window_weights(sy_perception_work_t *work, const window_t *win, int slope)
 {
     const int span = window_span(work, win);
-    float k[3], eh_lo[2], eh_hi[2];
-    interior_coefficients(work, win, slope, k);
+    float eh_lo[2], eh_hi[2];
     if (slope) { /* the slope weights overwrite the value weights edge_weights writes first */
         edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, eh_lo, work->weight_d);
         edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, eh_hi,
@@ -562,12 +568,17 @@ static void window_weights(sy_perception_work_t *work, const window_t *win, int 
     float *wh = work->weight;
     work->weight_first = win->lo.cell;
     work->weight_count = span + 2;
+    /* a_n = cos(theta_n - psi) - cos kappa and da_n/dpsi = sin(theta_n - psi) straight
+     * from the table: psi is on it (binary: 1 and 0) */
     const int stride = work->table_stride;
-    int index = SY_TRIG_TABLE_SIZE / 2 + win->lo.cell * stride; /* node A */
-    index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
-    const float kc = k[0], ks = k[1], k1 = k[2];
+    int index = win->lo.cell * stride - win->quanta; /* theta_A - psi */
+    index += (index < 0) ? SY_TRIG_TABLE_SIZE : 0;
+    const int binary = work->quality == SY_QUALITY_BINARY;
+    const float gain = binary ? 0.0f : 1.0f;
+    const float offset = slope ? 0.0f : binary ? 1.0f : -work->cos_kappa;
+    const float *column = &sy_trig_table[0][slope ? 1 : 0];
     for (int n = 0; n <= span; n++) {
-        wh[n] = (kc * sy_trig_table[index][0] + ks * sy_trig_table[index][1]) + k1;
+        wh[n] = gain * column[2 * index] + offset;
         index += stride;
         index -= (index >= SY_TRIG_TABLE_SIZE) ? SY_TRIG_TABLE_SIZE : 0;
     }
@@ -699,6 +710,7 @@ SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad
     const float psi = sy_wrap_pi(psi_rad); /* Gamma is 2 pi periodic; keeps locate() in range */
     window_t w;
     sy_sincos(psi, &w.cos_psi, &w.sin_psi);
+    w.quanta = -1;
     w.lo = locate_angle(work, psi - work->half_fov_rad);
     w.hi = locate_angle(work, psi + work->half_fov_rad);
     return w;
@@ -862,14 +874,14 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
     }
     const int m = SY_TRIG_TABLE_SIZE / stride;
     work->search_stride = search_stride;
-    float sin_kappa;
     work->grid_nodes = m;
     work->table_stride = stride;
     work->inv_table_stride = 1.0f / (float)stride;
     work->step_rad = SY_TWO_PI / (float)m;
     work->half_fov_rad = sensor->half_fov_rad;
-    sy_sincos(sensor->kappa_rad, &work->cos_kappa, &sin_kappa);
-    work->quality_scale = quality_scale(sensor->kappa_rad);
+    const float kappa_half_versine = half_versine(sensor->kappa_rad);
+    work->cos_kappa = 1.0f - 2.0f * kappa_half_versine;
+    work->quality_scale = 0.5f / kappa_half_versine;
     work->quality = sensor->quality;
     work->interior_span[0] = work->interior_span[1] = -1; /* no interior sums kept */
     work->interior_next = 0;
@@ -897,10 +909,12 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
      * (one more for rounding); window_dot4 reads 3 nodes past the window. */
     const float spans = 2.0f * work->half_fov_rad / work->step_rad;
     const int copies = (spans < (float)m) ? (int)spans + 6 : m + 4;
-    for (int j = 0; j < copies; j++) {
-        const int node = (j < m) ? j : j - m;
-        work->h[m + j] = work->h[node];
-        work->dh[m + j] = work->dh[node];
+    const int once = (copies < m) ? copies : m;
+    memcpy(work->h + m, work->h, (size_t)once * sizeof work->h[0]);
+    memcpy(work->dh + m, work->dh, (size_t)once * sizeof work->dh[0]);
+    for (int j = m; j < copies; j++) { /* windows wider than the turn */
+        work->h[m + j] = work->h[j - m];
+        work->dh[m + j] = work->dh[j - m];
     }
     return SY_OK;
 }
@@ -1059,6 +1073,7 @@ static window_t grid_window(const sy_perception_work_t *work, int quanta)
     window_t win;
     win.cos_psi = sy_trig_table[index][0];
     win.sin_psi = sy_trig_table[index][1];
+    win.quanta = quanta;
     win.lo = (sigma_frac > 0.0f) ? locate(work, quanta - sigma_int - 1, 1.0f - sigma_frac)
                                  : locate(work, quanta - sigma_int, 0.0f);
     win.hi = locate(work, quanta + sigma_int, sigma_frac);
