@@ -1101,6 +1101,7 @@ static SY_NOINLINE float search_grid(penalised_t *g, int search_stride, int step
     for (int r = 0; r < period && r < steps; r++) {
         const window_t win = grid_window(work, r * search_stride);
         window_weights(work, &win, 0);
+        work->weight_slope = 0;
         int first = work->weight_first;
         for (int i = r; i < steps; i += 4 * period) { /* points i, i + period, ... */
             float sums[4];
@@ -1151,9 +1152,12 @@ static SY_NOINLINE grid_slopes_t shared_grid_slopes(sy_perception_work_t *work, 
                                                     int steps, int search_stride)
 {
     const window_t win = grid_window(work, ((index + steps - 1) % steps) * search_stride);
-    window_weights(work, &win, 1);
+    if (!work->weight_slope) { /* grid windows share their weights from their first node */
+        window_weights(work, &win, 1);
+        work->weight_slope = 1;
+    }
     float sums[4];
-    window_dot4(work, work->weight_first, search_stride / work->table_stride, sums);
+    window_dot4(work, win.lo.cell, search_stride / work->table_stride, sums);
     const float scale = quality_scale_of(work) * work->step_rad;
     const grid_slopes_t out = {{scale * sums[0], scale * sums[1], scale * sums[2]}};
     return out;
