@@ -50,6 +50,13 @@ $(CTEST_DIR)/%: tests/c/%.c $(CORE_SRC) $(CORE_HDR) tests/c/check.h
 	$(HOST_CC) $(CORE_CFLAGS) -Wno-double-promotion -Wno-float-conversion -Itests/c -Ifirmware/core/src \
 	    -o $@ $< $(CORE_SRC) -lm
 
+# White-box tests include the source they test instead of linking it.
+$(CTEST_DIR)/test_perception_internal: tests/c/test_perception_internal.c $(CORE_SRC) $(CORE_HDR) \
+                                       tests/c/check.h
+	@mkdir -p $(CTEST_DIR)
+	$(HOST_CC) $(CORE_CFLAGS) -Wno-double-promotion -Wno-float-conversion -Itests/c -Ifirmware/core/src \
+	    -o $@ $< $(filter-out %/perception.c,$(CORE_SRC)) -lm
+
 ctest: $(CTEST_BIN)
 	@set -e; for t in $(CTEST_BIN); do echo "== $$t"; $$t; done
 

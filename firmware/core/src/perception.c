@@ -550,20 +550,26 @@ static void edge_weights(const sy_perception_work_t *work, const window_t *win,
     slope_d[1] = (l3 * a1 + c3 * da1) * step;
 }
 
-/* The weights of Gamma (slope = 0) or of dGamma/dpsi (slope = 1) for window `win`, into
- * work->weight (nodes first .. first + count - 1) and work->weight_d (D at the first two
- * and the last two of them). */
+/* The weights of Gamma (slope = 0) or of dGamma/dpsi (slope = 1) for grid window `win`,
+ * into work->weight (nodes first .. first + count - 1) and work->weight_d (D at the first
+ * two and the last two of them). The value call also keeps the slope's edge terms in
+ * work->edge_slope; the slope call takes them from there, so it must follow a value call
+ * for a window with the same edge fractions. */
 static void window_weights(sy_perception_work_t *work, const window_t *win, int slope)
 {
     const int span = window_span(work, win);
+    float *kept = work->edge_slope; /* H then D terms: low edge, then high edge */
     float eh_lo[2], eh_hi[2];
-    if (slope) { /* the slope weights overwrite the value weights edge_weights writes first */
-        edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, eh_lo, work->weight_d);
-        edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, eh_hi,
-                     work->weight_d + 2);
+    if (!slope) {
+        edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, kept, kept + 2);
+        edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, kept + 4, kept + 6);
     } else {
-        edge_weights(work, win, &win->lo, -1.0f, eh_lo, work->weight_d, 0, 0);
-        edge_weights(work, win, &win->hi, 1.0f, eh_hi, work->weight_d + 2, 0, 0);
+        eh_lo[0] = kept[0];
+        eh_lo[1] = kept[1];
+        eh_hi[0] = kept[4];
+        eh_hi[1] = kept[5];
+        memcpy(work->weight_d, kept + 2, 2 * sizeof kept[0]);
+        memcpy(work->weight_d + 2, kept + 6, 2 * sizeof kept[0]);
     }
     float *wh = work->weight;
     work->weight_first = win->lo.cell;
