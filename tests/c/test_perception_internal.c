@@ -5,7 +5,8 @@
  *  - window_dot4's shared-node loop (windows one H step apart) and its strided loop,
  *    against objective_at's Gamma at the same grid angles;
  *  - the bracket slopes of shared_grid_slopes, also for a second candidate reusing the
- *    first one's slope weights, against objective_at's dGamma/dpsi. */
+ *    first one's slope weights, against objective_at's dGamma/dpsi;
+ *  - the periodic copies of H that window_dot4 reads past the turn. */
 #include "check.h"
 #include "perception.c"
 
@@ -102,8 +103,37 @@ static double slope_gap(void)
     return worst;
 }
 
+/* The periodic copies after sy_objective_prepare: node M + j repeats node j for as many
+ * nodes as window_dot4 can read, also for a window of nearly the whole turn (sigma just
+ * below pi) on the finest grid, where they fill the arrays to the last entry. */
+static int copies_periodic(float sigma_rad, float h_step_deg)
+{
+    sy_pois_t pois;
+    sy_sensor_t sensor;
+    random_problem(&pois, &sensor);
+    sensor.half_fov_rad = sigma_rad;
+    sensor.kappa_rad = SY_PI;
+    sy_search_t search = sy_search_default();
+    search.h_step_rad = h_step_deg * (SY_PI / 180.0f);
+    if (sy_objective_prepare(&pois, &sensor, &search, &work) != SY_OK) {
+        return 0;
+    }
+    const int m = work.grid_nodes;
+    const int reads = (int)(2.0f * sigma_rad / work.step_rad) + 6; /* window_dot4's reach */
+    int periodic = m + reads <= (int)(sizeof work.h / sizeof work.h[0]);
+    for (int j = 0; periodic && j < reads; j++) {
+        periodic = work.h[m + j] == work.h[j % m] && work.dh[m + j] == work.dh[j % m];
+    }
+    return periodic;
+}
+
 int main(void)
 {
+    CHECK(copies_periodic(SY_PI - 1e-4f, 1.0f));
+    CHECK(copies_periodic(SY_PI - 0.01f, 1.0f));
+    CHECK(copies_periodic(SY_PI - 1e-4f, 9.0f));
+    CHECK(copies_periodic(0.5f, 1.0f));
+
     /* advance 1 (shared-node loop): 9/9 deg, 3/9 deg (three repeats); strided: 18/9, 36/4.5 */
     const float configs[4][2] = {{9.0f, 9.0f}, {3.0f, 9.0f}, {18.0f, 9.0f}, {36.0f, 4.5f}};
     for (int c = 0; c < 4; c++) {

@@ -62,9 +62,9 @@ typedef struct {
     float cos_kappa;                          /* cos(kappa) */
     float quality_scale;                      /* 1 / (1 - cos kappa), from 2 sin^2(kappa/2) */
     int quality;                              /* sy_quality_t */
-    float h[2 * SY_MAX_GRID + 4];             /* H at node j (theta = -pi + j step), then
+    float h[2 * SY_MAX_GRID + 5];             /* H at node j (theta = -pi + j step), then
                                                  periodic copies: node M + j is node j */
-    float dh[2 * SY_MAX_GRID + 4];            /* dH/dtheta, same layout */
+    float dh[2 * SY_MAX_GRID + 5];            /* dH/dtheta, same layout */
     float weight[SY_MAX_GRID + 2];            /* scratch: Gamma's weights on H ... */
     float weight_d[4];                        /* ... and on dH at a window's edge nodes */
     float edge_slope[8];                      /* scratch: dGamma/dpsi's edge weights */
