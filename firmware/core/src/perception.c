@@ -637,7 +637,7 @@ SY_INLINE float quality_scale_of(const sy_perception_work_t *work)
 /* The weighted sums, before the factor scale h, at the four windows starting at node
  * `first` and every `advance` nodes after it; four at once share the weight loads and,
  * at advance 1 (the default grids), the node loads too: window j + 1 takes window j's
- * next node, so blocks of four weights need four node loads, not sixteen. Both loops
+ * next node, so a block of four weights needs seven node loads, not sixteen. Both loops
  * add the same products in the same order. Out of line, so the loops keep their
  * pointers in registers. */
 static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first, int advance,
@@ -815,9 +815,10 @@ SY_INLINE void h_add(float *h, float *dh, int j, h_sample_t v, int add)
     dh[j] = add ? dh[j] + v.dh : v.dh;
 }
 
-/* Add point t's H and dH/dtheta to the M nodes: blocks of 4 nodes (2 if M is not a
- * multiple of 4, 1 if M is odd) with exact ends. The point's bearing is `bearing` H
- * steps from node 0, in [0, M]. */
+/* Point t's H and dH/dtheta at the M nodes, stored (add = 0: the first point) or added:
+ * blocks of 4 nodes (2 if M is not a multiple of 4, 1 if M is odd) with exact ends. The
+ * point's bearing is `bearing` H steps from node 0, in [0, M]. Inlined with `add`
+ * constant: each copy has no per-node test of it. */
 SY_INLINE void sample_point(const h_terms_t *t, float *h, float *dh, int m, int stride, float step,
                             float bearing, int add)
 {

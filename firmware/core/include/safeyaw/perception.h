@@ -67,9 +67,9 @@ typedef struct {
     float dh[2 * SY_MAX_GRID + 5];            /* dH/dtheta, same layout */
     float weight[SY_MAX_GRID + 2];            /* scratch: Gamma's weights on H ... */
     float weight_d[4];                        /* ... and on dH at a window's edge nodes */
-    float edge_slope[8];                      /* scratch: dGamma/dpsi's edge weights */
     int weight_first, weight_count;           /* their first node and node count */
     int weight_slope;                         /* 1: they are dGamma/dpsi's (grid windows) */
+    float edge_slope[8];                      /* scratch: dGamma/dpsi's edge weights */
     float interior_sums[2][3];                /* scratch: sum H (cos, sin, 1) over nodes ... */
     int interior_first[2], interior_span[2];  /* ... first .. first + span (two kept) */
     int interior_next;                        /* the entry replaced next */
