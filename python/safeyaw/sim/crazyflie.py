@@ -45,10 +45,21 @@ thrust_to_torque_m = 0.0069928948992470565
     mixer's default. (RotorPy's k_m/k_eta = 0.034 would give the yaw axis 4.9x the
     authority.)
 motor_tau_s = 0.072
-    [RP]. Applied here to each motor's *thrust* (the small-signal time constant of
-    T = k w^2 equals that of w). It is the slowest of the published values, which is the
-    conservative end for a safety study: yaw and attitude respond no faster than on the
-    real motor. Faster motors are an override (``vehicle.motor_tau_s``).
+    [RP]: the time constant of the first-order lag of each motor. It is the slowest of the
+    published values, which is the conservative end for a safety study: yaw and attitude
+    respond no faster than on the real motor. Faster motors are an override
+    (``vehicle.motor_tau_s``).
+motor_model = "thrust"
+    What the lag acts on. ``"rotor_speed"``: [RP]'s model and where the 0.072 s figure
+    comes from, a first-order lag on rotor speed w with thrust F = k_eta w^2, so sqrt(F)
+    follows the lag and large thrust changes are slower going down than a thrust lag
+    would make them. ``"thrust"``: the lag on each motor's thrust; the two agree for small
+    changes around hover (the small-signal time constant of F = k w^2 equals that of w)
+    and part when the motors saturate.
+rotor_thrust_coeff_n_s2 = 2.3e-8
+    [RP] k_eta, N/(rad/s)^2: converts thrust to rotor speed, w = sqrt(F / k_eta) (hover
+    1764 rad/s). The plant's motion does not depend on it (the lag on w is the lag on
+    sqrt(F) whatever k_eta is); it names the rotor speeds the plant reports.
     Consequence to design for: a PD attitude loop theta'' = -(k_q/2) theta - k_w theta'
     behind this lag has the characteristic polynomial tau s^3 + s^2 + k_w s + k_q/2; with
     k_q = 800, k_w = 40 its slowest complex pair has damping 0.07 (23 rad/s), against 0.32
@@ -141,7 +152,11 @@ class CrazyflieParams:
     thrust_to_torque_m : float, m
         Yaw reaction torque per unit thrust, in (0, 0.1].
     motor_tau_s : float, s
-        First-order time constant of each motor's thrust, in (0, 1].
+        First-order time constant of each motor, in (0, 1].
+    motor_model : {"thrust", "rotor_speed"}
+        What the motor lag acts on (module notes).
+    rotor_thrust_coeff_n_s2 : float, N/(rad/s)^2
+        Thrust per squared rotor speed k_eta, in (0, 1e-5].
     rotor_drag_xy_kg_per_s : float, kg/s
         Linear rotor drag on body-horizontal velocity, in [0, 1]; 0 disables it.
     uav_radius_m : float, m
@@ -158,6 +173,11 @@ class CrazyflieParams:
     motor_tau_s: float = 0.072
     rotor_drag_xy_kg_per_s: float = 0.0
     uav_radius_m: float = 0.0685
+    motor_model: str = "thrust"
+    rotor_thrust_coeff_n_s2: float = 2.3e-8
+
+    #: Values of ``motor_model``.
+    MOTOR_MODELS: ClassVar[tuple[str, ...]] = ("thrust", "rotor_speed")
 
     _RANGES: ClassVar[dict[str, tuple[float, float, bool]]] = {
         "mass_kg": (0.01, 0.1, True),
@@ -170,10 +190,18 @@ class CrazyflieParams:
         "motor_tau_s": (0.0, 1.0, True),
         "rotor_drag_xy_kg_per_s": (0.0, 1.0, False),
         "uav_radius_m": (0.0, 1.0, True),
+        "rotor_thrust_coeff_n_s2": (0.0, 1e-5, True),
     }
 
     def __post_init__(self) -> None:
+        if self.motor_model not in self.MOTOR_MODELS:
+            raise ValueError(
+                f"vehicle.motor_model must be one of {list(self.MOTOR_MODELS)}, "
+                f"got {self.motor_model!r}"
+            )
         for f in fields(self):
+            if f.name == "motor_model":
+                continue
             lo, hi, open_lo = self._RANGES[f.name]
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -203,6 +231,11 @@ class CrazyflieParams:
     def hover_thrust_per_motor_n(self) -> float:
         """Per-motor thrust that balances gravity, m g / 4 (N)."""
         return self.mass_kg * GRAVITY_M_S2 / 4.0
+
+    @property
+    def rotor_speed_max_rad_s(self) -> float:
+        """Rotor speed at ``thrust_max_n``, sqrt(F_max / k_eta) (rad/s)."""
+        return math.sqrt(self.thrust_max_n / self.rotor_thrust_coeff_n_s2)
 
     @property
     def thrust_to_weight(self) -> float:
