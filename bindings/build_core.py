@@ -3,7 +3,10 @@
 The cdef is the part of each public header between ``SY_CDEF_BEGIN`` and
 ``SY_CDEF_END``; array sizes named by integer macros of ``config.h`` are replaced
 by their values (cffi's API mode then checks every struct layout against the
-compiler's). Every ``firmware/core/src/*.c`` is compiled in.
+compiler's). Every ``firmware/core/src/*.c`` is compiled in, and so is the simulator's
+compiled plant and closed loop (``python/safeyaw/sim/_plant.c``, float64 simulation code
+that is never flown; its cdef block is in ``_plant.h`` beside it), which calls the core's
+tracks and controller.
 """
 
 from __future__ import annotations
@@ -33,6 +36,9 @@ HEADERS = sorted(
     key=lambda h: (_ORDER.index(h.name) if h.name in _ORDER else len(_ORDER), h.name),
 )
 SOURCES = sorted((CORE / "src").glob("*.c"))
+SIM = ROOT / "python" / "safeyaw" / "sim"
+SIM_HEADER = SIM / "_plant.h"
+SIM_SOURCES = [SIM / "_plant.c"]
 
 _CDEF_BLOCK = re.compile(r"/\* SY_CDEF_BEGIN \*/(.*?)/\* SY_CDEF_END \*/", re.S)
 _MACRO_SIZE = re.compile(r"\[([^\]]*[A-Za-z_][^\]]*)\]")
@@ -51,7 +57,7 @@ def cdef_source() -> str:
     """Concatenate the cdef blocks of all public headers, in include order."""
     macros = {k: int(v) for k, v in _INT_DEFINE.findall((INCLUDE / "safeyaw/config.h").read_text())}
     blocks = []
-    for header in HEADERS:
+    for header in [*HEADERS, SIM_HEADER]:
         for block in _CDEF_BLOCK.findall(header.read_text()):
             code = _COMMENT.sub("", block)
             blocks.append(_MACRO_SIZE.sub(lambda m: _array_size(m, macros), code))
@@ -68,9 +74,9 @@ def make_builder(absolute_paths: bool = False) -> FFI:
     builder.cdef(cdef_source())
     builder.set_source(
         "safeyaw._core",
-        "\n".join(f'#include "safeyaw/{h.name}"' for h in HEADERS),
-        sources=[path(s) for s in SOURCES],
-        include_dirs=[path(INCLUDE), path(CORE / "src")],
+        "\n".join([*(f'#include "safeyaw/{h.name}"' for h in HEADERS), '#include "_plant.h"']),
+        sources=[path(s) for s in [*SOURCES, *SIM_SOURCES]],
+        include_dirs=[path(INCLUDE), path(CORE / "src"), path(SIM)],
         extra_compile_args=["-std=c99", "-O2", "-fno-fast-math", "-ffp-contract=off"],
         libraries=["m"],
     )

@@ -185,7 +185,8 @@ def test_cli_writes_results_and_names_bad_keys(tmp_path, capsys):
 
 def test_a_crash_ends_the_flight_and_fails_it(monkeypatch):
     """Motors off: the UAV falls from 1 m, reaches the floor in about 0.45 s, and the flight
-    stops there, counted as neither collision-free nor safe."""
+    stops there, counted as neither collision-free nor safe. (The reference loop, whose
+    controller stepper this replaces; tests/test_sim_compiled.py crashes both loops.)"""
     import safeyaw.sim.closed_loop as cl
 
     real = cl._CoreStepper.step
@@ -196,7 +197,7 @@ def test_a_crash_ends_the_flight_and_fails_it(monkeypatch):
 
     monkeypatch.setattr(cl._CoreStepper, "step", motors_off)
     sc = apply_overrides(load_scenario("infinity"), ["obstacles.count=0"])
-    m = run_flight(sc, 0, "fixed", options=FlightOptions(duration_s=3.0)).metrics
+    m = run_flight(sc, 0, "fixed", options=FlightOptions(duration_s=3.0, plant="python")).metrics
     assert m.crashed and m.crash == "ground"
     assert not m.collision_free and not m.safe
     assert 0.3 < m.duration_s < 0.6

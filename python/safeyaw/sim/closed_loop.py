@@ -16,8 +16,16 @@ Loop (one control period of ``timing.control_dt_s``, 2 ms = 500 Hz)
    structs; ``backend="reference"``: :func:`safeyaw.reference.controller_step`, float64,
    for cross-checks) gets the plant state and r_d, v_d, a_d of the scenario's reference at
    the tick, and returns four motor forces.
-4. The plant (:func:`safeyaw.sim.plant.step`, RK4 at ``timing.physics_dt_s``) is advanced
+4. The plant (RK4 at ``timing.physics_dt_s``, :mod:`safeyaw.sim.plant`) is advanced
    by ``physics_steps_per_control`` steps holding those forces as motor commands.
+
+Two implementations of this loop give the same flight to the last bit
+(tests/test_sim_compiled.py). The default (``FlightOptions.plant = "compiled"``, core
+backend) runs steps 2-4 and the logging in C (``sim/_plant.c``, the plant's float64
+arithmetic operation for operation): one C call flies every tick between two camera
+events, and Python runs step 1 at the capture and delivery ticks. The reference
+(``plant = "python"``, and always with ``backend = "reference"``) runs every tick in
+Python on :func:`safeyaw.sim.plant.list_stepper`.
 
 Start: at rest at r_d(0), motors at hover thrust, yaw 0 (world +x: the corridor axis of
 the sine profile, the long axis of the infinity figure), the same for every method.
@@ -67,10 +75,11 @@ Metrics (:class:`FlightMetrics`), all from the truth, sampled at every control t
 
 Cost
 ----
-About 40 us per control tick on one core of the development machine: the plant's two
-RK4 steps in Python (~18 us), the C step (perception grid search, QP) and the cffi
-traffic; the camera (8 Hz) and the vectorised metrics are a few per cent. A 32 s flight
-takes 0.5-1 s.
+On one core of the development machine a 32 s flight (16,000 ticks) takes about 0.05 s
+on the infinity track and 0.1 s in the sine corridor with the compiled loop: the C
+controller step and the plant a few us per tick, the camera and track updates at 8 Hz,
+and the vectorised metrics over every tick and obstacle (most of the sine flight's time,
+20 obstacles). The reference loop takes 0.3-0.5 s, most of it the Python plant.
 """
 
 from __future__ import annotations
@@ -94,7 +103,7 @@ from safeyaw.reference.controller import (
 )
 from safeyaw.sim.camera import disc_in_fov, disc_in_range
 from safeyaw.sim.obstacles import ObstacleSet
-from safeyaw.sim.plant import list_stepper, make_state, quat_from_yaw
+from safeyaw.sim.plant import compiled_constants, list_stepper, make_state, quat_from_yaw
 from safeyaw.sim.scenario import Scenario, min_distance_no_avoidance
 
 __all__ = [
@@ -115,6 +124,7 @@ METHODS: dict[str, YawMethod] = {
     "nearest": YawMethod.NEAREST,
 }
 BACKENDS = ("core", "reference")
+PLANTS = (None, "compiled", "python")
 _KAPPA_MIN_RAD = math.radians(45.0)  # sy_sensor_default's kappa
 #: The floor of the arena (world z up): a UAV at or below it has crashed [m].
 GROUND_Z_M = 0.0
@@ -137,6 +147,12 @@ class FlightOptions:
         Attitude gains [1/s^2, 1/s]; None: the controller defaults.
     record : bool
         Keep the time series in :attr:`FlightResult.trace`.
+    plant : {"compiled", "python"} or None
+        ``"compiled"``: the C plant and loop of ``sim/_plant.c`` run the ticks between
+        camera events (core backend only); ``"python"``: the reference loop, tick by tick
+        on the Python plant (:func:`safeyaw.sim.plant.list_stepper`). Both give the same
+        flight to the last bit (tests/test_sim_compiled.py). None: compiled with the core
+        backend, python with the reference backend.
     """
 
     backend: str = "core"
@@ -144,16 +160,26 @@ class FlightOptions:
     encounter_m: float | None = None
     attitude_gains: tuple[float, float] | None = None
     record: bool = False
+    plant: str | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
+        if self.plant not in PLANTS:
+            raise ValueError(f"plant must be one of {list(PLANTS)}, got {self.plant!r}")
+        if self.plant == "compiled" and self.backend != "core":
+            raise ValueError("plant 'compiled' runs the core controller: use backend 'core'")
         if self.duration_s is not None and not (
             math.isfinite(self.duration_s) and self.duration_s > 0
         ):
             raise ValueError(f"duration_s must be > 0 s or None, got {self.duration_s!r}")
         if self.encounter_m is not None and not self.encounter_m > 0:
             raise ValueError(f"encounter_m must be > 0 m or None, got {self.encounter_m!r}")
+
+    @property
+    def compiled_plant(self) -> bool:
+        """True if the flight runs on the compiled plant and loop."""
+        return self.plant == "compiled" or (self.plant is None and self.backend == "core")
 
 
 @dataclass(frozen=True)
@@ -378,108 +404,33 @@ def fly(
     params = controller_params(scenario, method, options)
     tim = scenario.timing
     dt_c = tim.control_dt_s
-    n_sub = tim.physics_steps_per_control
     duration = scenario.duration_s if options.duration_s is None else options.duration_s
     duration = min(duration, scenario.duration_s)
     n_ticks = math.floor(duration / dt_c + 1e-9) + 1
     t = np.arange(n_ticks) * dt_c
-    ref = scenario.reference
-    rd_all, vd_all, ad_all = ref.evaluate(t)
-    rd_l, vd_l, ad_l = rd_all.tolist(), vd_all.tolist(), ad_all.tolist()
-
-    # camera frames -> capture ticks; delivery ticks with the latency
-    cam_cfg = scenario.camera
-    camera = cam_cfg.camera()
-    frames = camera.frame_times(-0.5 / camera.frame_rate_hz, float(t[-1]))  # from t = 0
-    capture_tick = np.ceil(frames / dt_c - 1e-6).astype(int)
-    capture_tick = capture_tick[capture_tick < n_ticks]
-    is_capture = np.zeros(n_ticks, dtype=bool)
-    is_capture[capture_tick] = True
-    latency_ticks = math.ceil(cam_cfg.latency_s / dt_c - 1e-6)
-    radius = obstacles.radius_m
-    n_obs = obstacles.count
-    noisy = cam_cfg.noise_std_m > 0 or cam_cfg.noise_per_m > 0
+    rd_all, vd_all, ad_all = scenario.reference.evaluate(t)
+    noisy = scenario.camera.noise_std_m > 0 or scenario.camera.noise_per_m > 0
     if noisy and noise_rng is None:
         raise ValueError("camera noise is on: pass noise_rng")
-
     tracks = Tracks(TracksParams(timeout_s=scenario.tracks.timeout_s))
-    stepper = (_CoreStepper if options.backend == "core" else _ReferenceStepper)(params, tracks)
+    sensing = _Sensing(scenario, obstacles, t, tracks, noise_rng)
     veh = scenario.vehicle
-    hover = veh.hover_thrust_per_motor_n
-    s = make_state(rd_all[0], quaternion=quat_from_yaw(0.0), motor_forces_n=[hover] * 4)
-    s_l = s.tolist()
-    advance = list_stepper(veh, tim.physics_dt_s, n_sub)
-
-    pos_log = np.empty((n_ticks, 3))
-    vel_log = np.empty((n_ticks, 3))
-    q_log = np.empty((n_ticks, 4))
-    mu_log = []
-    psi_log = []
-    qp_log = []
-    st_log = []
-    ntr_log = []
-    detections: list[tuple[float, int]] = []
-    pending: list[tuple[int, list]] = []  # (delivery tick, detections)
-    if n_obs:
-        truth_at_capture = obstacles.positions(t[capture_tick])  # (F, N, 3)
-    frame_index = {int(k): i for i, k in enumerate(capture_tick)}
-    upd = tracks.update
-    record_perception = options.record and options.backend == "core"
-    perception_log: list[tuple[np.ndarray, ...]] = []
-    crash: str | None = None
-    clock = time.perf_counter
-    cost_sense = cost_control = cost_plant = 0.0  # s, the split of FlightResult.cost_s
-    for k in range(n_ticks):
-        tk = float(t[k])
-        pos_log[k] = s_l[0:3]
-        vel_log[k] = s_l[3:6]
-        q_log[k] = s_l[6:10]
-        if s_l[2] <= GROUND_Z_M or s_l[7] * s_l[7] + s_l[8] * s_l[8] > 0.5:
-            crash = "ground" if s_l[2] <= GROUND_Z_M else "flipped"
-            break
-        c0 = clock()
-        if is_capture[k] and n_obs:
-            dets = camera.detect(
-                tk, s_l[0:3], _yaw(s_l), truth_at_capture[frame_index[k]], radius, noise_rng
-            )
-            if dets:
-                pending.append((k + latency_ticks, dets))
-                detections.extend((tk, d.obstacle_id) for d in dets)
-        while pending and pending[0][0] <= k:
-            _, dets = pending.pop(0)
-            for d in dets:
-                upd(d.obstacle_id, d.position_m, radius, d.time_s, now_s=tk)
-        c1 = clock()
-        cost_sense += c1 - c0
-        try:
-            motors, mu, psi_d, qp_status, status, n_tr = stepper.step(
-                tk, s_l, rd_l[k], vd_l[k], ad_l[k]
-            )
-        except SafeyawError as exc:
-            crash = f"controller error: {exc}"
-            break
-        c2 = clock()
-        cost_control += c2 - c1
-        if record_perception:
-            perception_log.append(stepper.perception_input())
-        mu_log.append(mu)
-        psi_log.append(psi_d)
-        qp_log.append(qp_status)
-        st_log.append(status)
-        ntr_log.append(n_tr)
-        if k + 1 < n_ticks:
-            s_l = advance(s_l, motors)
-        cost_plant += clock() - c2
+    s0 = make_state(
+        rd_all[0], quaternion=quat_from_yaw(0.0), motor_forces_n=[veh.hover_thrust_per_motor_n] * 4
+    )
+    run = _fly_compiled if options.compiled_plant else _fly_python
+    log = run(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_all, ad_all)
 
     # keep the ticks that have a control output (all of them unless the flight crashed)
-    n_done = len(mu_log)
-    t, pos_log, vel_log, q_log = t[:n_done], pos_log[:n_done], vel_log[:n_done], q_log[:n_done]
+    n_done = log.n_done
+    t, pos_log, vel_log, q_log = t[:n_done], log.pos[:n_done], log.vel[:n_done], log.q[:n_done]
     rd_all = rd_all[:n_done]
-    mu_arr = np.array(mu_log).reshape(n_done, 3)
+    mu_arr = log.mu[:n_done]
+    clock = time.perf_counter
     c3 = clock()
     metrics = _metrics(
-        scenario, obstacles, options, t, pos_log, vel_log, q_log, mu_arr, rd_all, qp_log,
-        st_log, detections, crash,
+        scenario, obstacles, options, t, pos_log, vel_log, q_log, mu_arr, rd_all,
+        log.qp[:n_done], log.status[:n_done], sensing.detections, log.crash,
     )  # fmt: skip
     trace = None
     if options.record:
@@ -489,20 +440,230 @@ def fly(
             "r_d_m": rd_all,
             "v_m_s": vel_log,
             "yaw_rad": _yaw_array(q_log),
-            "psi_d_rad": np.array(psi_log),
+            "psi_d_rad": log.psi[:n_done],
             "mu_m_s2": mu_arr,
-            "qp_status": np.array(qp_log),
-            "obstacles_m": obstacles.positions(t) if n_obs else np.zeros((n_ticks, 0, 3)),
-            "tracked": np.array(ntr_log),
-            "detections": detections,
+            "qp_status": log.qp[:n_done],
+            "obstacles_m": obstacles.positions(t) if obstacles.count else np.zeros((n_ticks, 0, 3)),
+            "tracked": log.tracked[:n_done],
+            "detections": sensing.detections,
         }
-        if record_perception:
-            trace["perception"] = perception_log
+        if log.perception is not None:
+            trace["perception"] = log.perception
     wall = time.perf_counter() - wall0
-    cost = {"camera_tracks": cost_sense, "controller": cost_control, "plant": cost_plant,
-            "metrics": clock() - c3}  # fmt: skip
+    cost = {"camera_tracks": sensing.cost_s, "controller": log.cost_control_s,
+            "plant": log.cost_plant_s, "metrics": clock() - c3}  # fmt: skip
     cost["other"] = wall - sum(cost.values())
     return FlightResult(metrics, wall, trace, cost)
+
+
+class _Sensing:
+    """Camera frames and the track updates of their detections (loop step 1), for both loops.
+
+    ``ticks`` are the ticks at which :meth:`at_tick` has anything to do: capture ticks and
+    delivery ticks (capture + latency); the compiled loop runs straight through the others.
+    """
+
+    def __init__(self, scenario: Scenario, obstacles: ObstacleSet, t: np.ndarray, tracks,
+                 noise_rng: np.random.Generator | None) -> None:  # fmt: skip
+        cam_cfg = scenario.camera
+        self.camera = cam_cfg.camera()
+        dt_c = scenario.timing.control_dt_s
+        n_ticks = len(t)
+        frames = self.camera.frame_times(-0.5 / self.camera.frame_rate_hz, float(t[-1]))
+        capture_tick = np.ceil(frames / dt_c - 1e-6).astype(int)
+        capture_tick = capture_tick[capture_tick < n_ticks]
+        self.latency_ticks = math.ceil(cam_cfg.latency_s / dt_c - 1e-6)
+        self.radius = obstacles.radius_m
+        self.n_obs = obstacles.count
+        self.t = t
+        self.noise_rng = noise_rng
+        self.update = tracks.update
+        self.detections: list[tuple[float, int]] = []
+        self.pending: list[tuple[int, list]] = []  # (delivery tick, detections)
+        self.cost_s = 0.0
+        self.frame_index: dict[int, int] = {}
+        self.truth_at_capture = None
+        ticks: set[int] = set()
+        if self.n_obs:
+            self.truth_at_capture = obstacles.positions(t[capture_tick])  # (F, N, 3)
+            self.frame_index = {int(k): i for i, k in enumerate(capture_tick)}
+            ticks = {int(k) for k in capture_tick} | {
+                int(k) + self.latency_ticks for k in capture_tick
+            }
+        self.ticks = sorted(k for k in ticks if k < n_ticks)
+
+    def at_tick(self, k: int, s) -> None:
+        """Tick k with plant state s (a sequence of 17 floats): capture, then deliveries."""
+        c0 = time.perf_counter()
+        tk = float(self.t[k])
+        i = self.frame_index.get(k)
+        if i is not None:
+            dets = self.camera.detect(
+                tk, s[0:3], _yaw(s), self.truth_at_capture[i], self.radius, self.noise_rng
+            )
+            if dets:
+                self.pending.append((k + self.latency_ticks, dets))
+                self.detections.extend((tk, d.obstacle_id) for d in dets)
+        pending, upd, radius = self.pending, self.update, self.radius
+        while pending and pending[0][0] <= k:
+            _, dets = pending.pop(0)
+            for d in dets:
+                upd(d.obstacle_id, d.position_m, radius, d.time_s, now_s=tk)
+        self.cost_s += time.perf_counter() - c0
+
+
+@dataclass
+class _FlightLog:
+    """Per-tick logs of one flight (first ``n_done`` rows valid) and its loop costs [s]."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    q: np.ndarray
+    mu: np.ndarray
+    psi: np.ndarray
+    qp: np.ndarray
+    status: np.ndarray
+    tracked: np.ndarray
+    n_done: int = 0
+    crash: str | None = None
+    cost_control_s: float = 0.0
+    cost_plant_s: float = 0.0
+    perception: list[tuple[np.ndarray, ...]] | None = None
+
+    @classmethod
+    def empty(cls, n: int) -> _FlightLog:
+        return cls(
+            pos=np.empty((n, 3)), vel=np.empty((n, 3)), q=np.empty((n, 4)),
+            mu=np.empty((n, 3)), psi=np.empty(n), qp=np.zeros(n, dtype=np.int32),
+            status=np.zeros(n, dtype=np.int32), tracked=np.zeros(n, dtype=np.int32),
+        )  # fmt: skip
+
+
+def _controller_error(status: int, where: str, t_s: float) -> str:
+    return f"controller error: {SafeyawError(status, 'closed_loop', f'{where} at t = {t_s:.3f} s')}"
+
+
+def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_all, ad_all):
+    """The reference loop: the Python plant and the chosen controller, tick by tick."""
+    n_ticks = len(t)
+    log = _FlightLog.empty(n_ticks)
+    stepper = (_CoreStepper if options.backend == "core" else _ReferenceStepper)(params, tracks)
+    tim = scenario.timing
+    advance = list_stepper(scenario.vehicle, tim.physics_dt_s, tim.physics_steps_per_control)
+    rd_l, vd_l, ad_l = rd_all.tolist(), vd_all.tolist(), ad_all.tolist()
+    s_l = s0.tolist()
+    record_perception = options.record and options.backend == "core"
+    if record_perception:
+        log.perception = []
+    clock = time.perf_counter
+    for k in range(n_ticks):
+        tk = float(t[k])
+        log.pos[k] = s_l[0:3]
+        log.vel[k] = s_l[3:6]
+        log.q[k] = s_l[6:10]
+        if s_l[2] <= GROUND_Z_M or s_l[7] * s_l[7] + s_l[8] * s_l[8] > 0.5:
+            log.crash = "ground" if s_l[2] <= GROUND_Z_M else "flipped"
+            break
+        sensing.at_tick(k, s_l)
+        c1 = clock()
+        try:
+            motors, mu, psi_d, qp_status, status, n_tr = stepper.step(
+                tk, s_l, rd_l[k], vd_l[k], ad_l[k]
+            )
+        except SafeyawError as exc:
+            log.crash = f"controller error: {exc}"
+            break
+        c2 = clock()
+        log.cost_control_s += c2 - c1
+        if record_perception:
+            log.perception.append(stepper.perception_input())
+        log.mu[k] = mu
+        log.psi[k] = psi_d
+        log.qp[k] = qp_status
+        log.status[k] = status
+        log.tracked[k] = n_tr
+        log.n_done = k + 1
+        if k + 1 < n_ticks:
+            s_l = advance(s_l, motors)
+        log.cost_plant_s += clock() - c2
+    return log
+
+
+_EVENTS = {1: "ground", 2: "flipped"}  # sysim_event_t
+
+
+def _fly_compiled(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_all, ad_all):
+    """The same loop with the compiled plant (``_plant.c``): C runs the ticks between
+    camera events in one call; Python does the camera and the track updates at them."""
+    from safeyaw.core._ffi import ffi, lib
+
+    n_ticks = len(t)
+    log = _FlightLog.empty(n_ticks)
+    stepper = _CoreStepper(params, tracks)
+    tim = scenario.timing
+    loop = ffi.new("sysim_loop_t *")
+    for name, value in compiled_constants(
+        scenario.vehicle, tim.physics_dt_s, tim.physics_steps_per_control
+    ).items():
+        setattr(loop.plant, name, value)
+    loop.params = stepper._c_params
+    loop.state = stepper._state
+    loop.work = stepper._work
+    loop.input = stepper._inp
+    loop.out = stepper._out
+    loop.tracks = tracks.cdata
+    loop.s = s0.tolist()
+    loop.ground_z_m = GROUND_Z_M
+    loop.n_ticks = n_ticks
+    t_c = np.ascontiguousarray(t, dtype=float)
+    ref = [np.ascontiguousarray(a, dtype=float) for a in (rd_all, vd_all, ad_all)]
+    keep = [t_c, *ref]  # the C loop reads these; they live as long as this frame
+    loop.t_s = ffi.from_buffer("double[]", t_c)
+    loop.r_d_m = ffi.from_buffer("double[]", ref[0])
+    loop.v_d_m_s = ffi.from_buffer("double[]", ref[1])
+    loop.a_d_m_s2 = ffi.from_buffer("double[]", ref[2])
+    loop.pos_m = ffi.from_buffer("double[]", log.pos)
+    loop.vel_m_s = ffi.from_buffer("double[]", log.vel)
+    loop.quat = ffi.from_buffer("double[]", log.q)
+    loop.mu_m_s2 = ffi.from_buffer("double[]", log.mu)
+    loop.psi_d_rad = ffi.from_buffer("double[]", log.psi)
+    loop.qp_status = ffi.from_buffer("int[]", log.qp)
+    loop.status = ffi.from_buffer("int[]", log.status)
+    loop.tracked = ffi.from_buffer("int[]", log.tracked)
+    every_tick = options.record  # the trace records the perception input of every tick
+    if every_tick:
+        log.perception = []
+    k = 0  # the next tick to fly
+    event = 0
+    for e in range(n_ticks) if every_tick else sensing.ticks:
+        if e > k:  # the ticks before the event: no camera, no update
+            event = lib.sysim_run(loop, k, e)
+            if event:
+                break
+        event = lib.sysim_observe(loop, e)
+        if event:
+            break
+        sensing.at_tick(e, list(loop.s))
+        event = lib.sysim_act(loop, e)
+        if event:
+            break
+        if every_tick:
+            log.perception.append(stepper.perception_input())
+        k = e + 1
+    if event == 0 and k < n_ticks:
+        event = lib.sysim_run(loop, k, n_ticks)
+    del keep
+    if event < 0:
+        raise RuntimeError(f"compiled loop: bad input at tick {loop.n_done} (a bug)")
+    log.n_done = loop.n_done
+    if event == 3:
+        where = "sy_tracks_predict" if loop.error_in_predict else "sy_controller_step"
+        log.crash = _controller_error(loop.error_status, where, float(t[log.n_done]))
+    elif event:
+        log.crash = _EVENTS[event]
+    log.cost_control_s = loop.cost_control_s
+    log.cost_plant_s = loop.cost_plant_s
+    return log
 
 
 def run_flight(
@@ -541,6 +702,31 @@ def _share(mask: np.ndarray, where: np.ndarray | None = None) -> float | None:
     return float(np.mean(mask)) if mask.size else None
 
 
+#: Ticks per block of the (tick x obstacle) metrics: blocks that stay in the cache are
+#: about 1.5x faster than whole-flight arrays, with the same doubles.
+_METRIC_BLOCK_TICKS = 2048
+
+
+def _distance_and_risk(obstacles, t, pos, vel, mu, k1, k0, rb):
+    """True centre distance (T, N) [m], h_k of eq. CBF at the controller's mu (T, N)
+    [m/s^2] and the horizontal relative centres (T, N, 2) [m], block by block."""
+    n_t, n = len(t), obstacles.count
+    dist, h, rel_xy = np.empty((n_t, n)), np.empty((n_t, n)), np.empty((n_t, n, 2))
+    for a in range(0, n_t, _METRIC_BLOCK_TICKS):
+        b = slice(a, min(n_t, a + _METRIC_BLOCK_TICKS))
+        rc, vc = obstacles.positions_velocities(t[b])  # (B, N, 3) each
+        d = rc - pos[b, None, :]
+        di = np.linalg.norm(d, axis=-1)
+        u = d / np.maximum(di, 1e-9)[..., None]
+        w = vc - vel[b, None, :]
+        uw = np.einsum("tnk,tnk->tn", u, w)
+        curv = (np.einsum("tnk,tnk->tn", w, w) - uw**2) / np.maximum(di, 1e-9)
+        h[b] = curv - np.einsum("tnk,tk->tn", u, mu[b]) + k1 * uw + k0 * (di - rb)
+        dist[b] = di
+        rel_xy[b] = d[..., :2]
+    return dist, h, rel_xy
+
+
 def _metrics(
     scenario, obstacles, options, t, pos, vel, q, mu, rd, qp_log, st_log, detections, crash
 ):
@@ -573,33 +759,28 @@ def _metrics(
             encounters_never_detected=0, lead_time_min_s=None, lead_time_median_s=None,
             lead_times_s=[], threat=False, **common,
         )  # fmt: skip
-    rc = obstacles.positions(t)  # (T, N, 3)
-    vc = obstacles.velocities(t)
-    d = rc - pos[:, None, :]
-    dist = np.linalg.norm(d, axis=-1)  # (T, N)
-    dmin = float(dist.min())
     # true h_k at the controller's mu (eq. CBF), as the controller would with perfect tracks
     p = controller_params(scenario, YawMethod.FIXED, options)
     k1 = 2.0 * p.cbf_zeta * p.cbf_omega_n_rad_s
     k0 = p.cbf_omega_n_rad_s**2
-    u = d / np.maximum(dist, 1e-9)[..., None]
-    w = vc - vel[:, None, :]
-    uw = np.einsum("tnk,tnk->tn", u, w)
-    curv = (np.einsum("tnk,tnk->tn", w, w) - uw**2) / np.maximum(dist, 1e-9)
-    h = curv - np.einsum("tnk,tk->tn", u, mu) + k1 * uw + k0 * (dist - rb)
-    # visibility of every obstacle at every tick (the camera's rule, truth)
+    dist, h, rel_xy = _distance_and_risk(obstacles, t, pos, vel, mu, k1, k0, rb)
+    dmin = float(dist.min())
+    # visibility (the camera's rule, truth) of the riskiest and the nearest obstacle of
+    # every tick: the only ones the shares need
     cam = scenario.camera
     yaw = _yaw_array(q)
-    rel = d[..., :2].reshape(-1, 2)
-    if cam.all_round:
-        vis = disc_in_range(rel, obstacles.radius_m, cam.range_m).reshape(len(t), n)
-    else:
-        vis = disc_in_fov(
-            rel, obstacles.radius_m, np.repeat(yaw, n), cam.half_fov_rad, cam.range_m
-        ).reshape(len(t), n)
     rows = np.arange(len(t))
     risky = np.argmin(h, axis=1)
     near = np.argmin(dist, axis=1)
+
+    def visible(idx: np.ndarray) -> np.ndarray:
+        rel = rel_xy[rows, idx]
+        if cam.all_round:
+            return disc_in_range(rel, obstacles.radius_m, cam.range_m)
+        return disc_in_fov(rel, obstacles.radius_m, yaw, cam.half_fov_rad, cam.range_m)
+
+    vis_risky = visible(risky)
+    vis_near = vis_risky if np.array_equal(risky, near) else visible(near)
     in_range = dist[rows, risky] + obstacles.radius_m <= cam.range_m
     # encounters and lead times
     enc_m = rb + 0.5 if options.encounter_m is None else options.encounter_m
@@ -639,9 +820,9 @@ def _metrics(
         safe=ok and dmin >= rb,
         min_distance_m=dmin,
         min_clearance_m=dmin - dc,
-        riskiest_in_view_share=_share(vis[rows, risky]),
-        riskiest_in_view_share_in_range=_share(vis[rows, risky], in_range),
-        nearest_in_view_share=_share(vis[rows, near]),
+        riskiest_in_view_share=_share(vis_risky),
+        riskiest_in_view_share_in_range=_share(vis_risky, in_range),
+        nearest_in_view_share=_share(vis_near),
         encounters=len(leads),
         encounters_tracked_at_onset=tracked_at_onset,
         encounters_never_detected=never,

@@ -94,8 +94,9 @@ class ObstacleSet:
         u = self.start_xy_m - self._lo + self.velocity_xy_m_s * t
         m = np.mod(u, 2.0 * span)
         back = m > span
-        pos = self._lo + np.where(back, 2.0 * span - m, m)
-        return pos, np.where(back, -1.0, 1.0)
+        np.subtract(2.0 * span, m, out=m, where=back)  # the way back: 2 span - m
+        m += self._lo
+        return m, np.where(back, -1.0, 1.0)
 
     def positions(self, t_s) -> np.ndarray:
         """Centres at time(s) ``t_s``: (N, 3) for a scalar time, (T, N, 3) for (T,) times, m."""
@@ -111,6 +112,16 @@ class ObstacleSet:
         _, sign = self._fold(t_s)
         vxy = sign * self.velocity_xy_m_s
         return np.concatenate([vxy, np.zeros((*vxy.shape[:-1], 1))], axis=-1)
+
+    def positions_velocities(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`positions` and :meth:`velocities` at once (one fold of the motion)."""
+        xy, sign = self._fold(t_s)
+        p = np.empty((*xy.shape[:-1], 3))
+        p[..., :2] = xy
+        p[..., 2] = self.altitude_m
+        v = np.zeros_like(p)
+        np.multiply(sign, self.velocity_xy_m_s, out=v[..., :2])
+        return p, v
 
     def accelerations(self, t_s) -> np.ndarray:
         """Accelerations at time(s) ``t_s``: zero between bounces (shapes as above), m/s^2."""

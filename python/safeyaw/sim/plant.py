@@ -27,13 +27,18 @@ Dynamics
 --------
 dp/dt = v;  m dv/dt = R(q) [0, 0, sum F] + R(q) F_drag,b - m g e_z;
 dq/dt = 1/2 q (x) [0, omega];  J domega/dt = tau(F) - omega x J omega;
-tau_m dF_i/dt = clip(F_cmd,i, 0, F_max) - F_i.
+tau_m dw_i/dt = w_cmd,i - w_i with F_i = k_eta w_i^2 and w_cmd,i = sqrt(clip(F_cmd,i, 0,
+F_max) / k_eta) (``motor_model = "rotor_speed"``), or tau_m dF_i/dt = clip(F_cmd,i, 0, F_max)
+- F_i (``motor_model = "thrust"``); see :mod:`safeyaw.sim.crazyflie`.
 
-The motor equation is linear with a command held over the step, so it is solved exactly
-(F(t) = F_c + (F_0 - F_c) exp(-t/tau_m)); the rigid body is integrated with classic RK4
+The motor equation is linear in w (or in F) with a command held over the step, so it is
+solved exactly: u(t) = u_c + (u_0 - u_c) exp(-t/tau_m) with u = sqrt(F) (proportional to
+w) or u = F; the state keeps the thrust F either way. The rigid body is integrated with classic RK4
 using the exact motor wrench at the RK4 stage times, and q is renormalised after every
 step. The same arithmetic runs on Python floats (:func:`step`, one vehicle, lowest
-overhead) or on NumPy columns (:func:`step_batch`, many vehicles at once).
+overhead) or on NumPy columns (:func:`step_batch`, many vehicles at once); the compiled
+plant of the simulator's closed loop (``_plant.c``, :func:`compiled_constants`) repeats the
+float stepper operation for operation and gives the same doubles.
 
 Optional rotor drag: F_drag,b = -c [v_bx, v_by, 0] with v_b = R^T v
 (``CrazyflieParams.rotor_drag_xy_kg_per_s``).
@@ -57,6 +62,7 @@ __all__ = [
     "VEL",
     "Plant",
     "angular_momentum_world",
+    "compiled_constants",
     "list_stepper",
     "make_state",
     "quat_from_yaw",
@@ -140,6 +146,7 @@ class _Constants:
     e_half: float
     e_full: float
     dt: float
+    rotor_speed: bool
 
 
 _CACHE: dict[tuple[CrazyflieParams, float], _Constants] = {}
@@ -165,6 +172,7 @@ def _constants(params: CrazyflieParams, dt_s: float) -> _Constants:
             e_half=math.exp(-0.5 * dt_s / tau),
             e_full=math.exp(-dt_s / tau),
             dt=float(dt_s),
+            rotor_speed=params.motor_model == "rotor_speed",
         )
         if len(_CACHE) > 64:
             _CACHE.clear()
@@ -180,6 +188,16 @@ def _wrench(c: _Constants, f1, f2, f3, f4):
         c.a * (-f1 + f2 + f3 - f4),
         c.k * (-f1 + f2 - f3 + f4),
     )
+
+
+def _motor_lag(c: _Constants, motors, cmd, e):
+    """Motor thrusts after the part of the step whose decay factor is e = exp(-t / tau_m)."""
+    if c.rotor_speed:  # the lag acts on w, proportional to sqrt(F)
+        return tuple(
+            (np.sqrt(u) + (np.sqrt(f) - np.sqrt(u)) * e) ** 2
+            for f, u in zip(motors, cmd, strict=True)
+        )
+    return tuple(u + (f - u) * e for f, u in zip(motors, cmd, strict=True))
 
 
 def _deriv(c: _Constants, y, w):
@@ -226,12 +244,9 @@ def _deriv(c: _Constants, y, w):
 
 def _rk4(c: _Constants, y, motors, cmd):
     """One RK4 step of the rigid body with exact motor lag; returns (y_new, motors_new)."""
-    f1, f2, f3, f4 = motors
-    c1, c2, c3, c4 = cmd
-    eh, ef = c.e_half, c.e_full
-    w0 = _wrench(c, f1, f2, f3, f4)
-    m_half = (c1 + (f1 - c1) * eh, c2 + (f2 - c2) * eh, c3 + (f3 - c3) * eh, c4 + (f4 - c4) * eh)
-    m_full = (c1 + (f1 - c1) * ef, c2 + (f2 - c2) * ef, c3 + (f3 - c3) * ef, c4 + (f4 - c4) * ef)
+    w0 = _wrench(c, *motors)
+    m_half = _motor_lag(c, motors, cmd, c.e_half)
+    m_full = _motor_lag(c, motors, cmd, c.e_full)
     wh = _wrench(c, *m_half)
     wf = _wrench(c, *m_full)
     h = c.dt
@@ -266,6 +281,8 @@ def _make_float_stepper(c: _Constants):
     a, k, eh, ef, h = c.a, c.k, c.e_half, c.e_full, c.dt
     hh, h6 = 0.5 * h, h / 6.0
     drag = c.drag_over_m
+    sqrt = math.sqrt
+    rotor_speed = c.rotor_speed
 
     def deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, thrust, tx, ty, tz):
         s = thrust * inv_m
@@ -300,18 +317,36 @@ def _make_float_stepper(c: _Constants):
     def one(y, f1, f2, f3, f4, c1, c2, c3, c4):
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = y
         # Exact motor lag at the RK4 stage times 0, h/2, h.
-        g1, g2, g3, g4 = (
-            c1 + (f1 - c1) * eh,
-            c2 + (f2 - c2) * eh,
-            c3 + (f3 - c3) * eh,
-            c4 + (f4 - c4) * eh,
-        )
-        n1, n2, n3, n4 = (
-            c1 + (f1 - c1) * ef,
-            c2 + (f2 - c2) * ef,
-            c3 + (f3 - c3) * ef,
-            c4 + (f4 - c4) * ef,
-        )
+        if rotor_speed:  # on w, proportional to sqrt(F)
+            s1, s2, s3, s4 = sqrt(c1), sqrt(c2), sqrt(c3), sqrt(c4)
+            r1, r2, r3, r4 = sqrt(f1), sqrt(f2), sqrt(f3), sqrt(f4)
+            u1, u2, u3, u4 = (
+                s1 + (r1 - s1) * eh,
+                s2 + (r2 - s2) * eh,
+                s3 + (r3 - s3) * eh,
+                s4 + (r4 - s4) * eh,
+            )
+            g1, g2, g3, g4 = u1 * u1, u2 * u2, u3 * u3, u4 * u4
+            u1, u2, u3, u4 = (
+                s1 + (r1 - s1) * ef,
+                s2 + (r2 - s2) * ef,
+                s3 + (r3 - s3) * ef,
+                s4 + (r4 - s4) * ef,
+            )
+            n1, n2, n3, n4 = u1 * u1, u2 * u2, u3 * u3, u4 * u4
+        else:
+            g1, g2, g3, g4 = (
+                c1 + (f1 - c1) * eh,
+                c2 + (f2 - c2) * eh,
+                c3 + (f3 - c3) * eh,
+                c4 + (f4 - c4) * eh,
+            )
+            n1, n2, n3, n4 = (
+                c1 + (f1 - c1) * ef,
+                c2 + (f2 - c2) * ef,
+                c3 + (f3 - c3) * ef,
+                c4 + (f4 - c4) * ef,
+            )
         w0 = (
             f1 + f2 + f3 + f4,
             a * (-f1 - f2 + f3 + f4),
@@ -520,6 +555,41 @@ def step_batch(
     cols = list(states.T)
     y, m = _rk4(c, cols[:13], cols[13:], list(cmd.T))
     return np.column_stack(y + list(m))
+
+
+def compiled_constants(
+    params: CrazyflieParams = CRAZYFLIE_21, dt_s: float = DEFAULT_DT_S, n_steps: int = 1
+) -> dict[str, float | int]:
+    """The fields of the compiled plant's ``sysim_plant_t`` for a vehicle and step.
+
+    The constants are those the float stepper binds (the same doubles), so the compiled
+    plant repeats its arithmetic exactly.
+    """
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+    c = _constants(params, dt_s)
+    h = c.dt
+    return {
+        "inv_m": c.inv_m,
+        "g": c.g,
+        "ax": (c.jz - c.jy) / c.jx,
+        "ay": (c.jx - c.jz) / c.jy,
+        "az": (c.jy - c.jx) / c.jz,
+        "ijx": 1.0 / c.jx,
+        "ijy": 1.0 / c.jy,
+        "ijz": 1.0 / c.jz,
+        "a": c.a,
+        "k": c.k,
+        "e_half": c.e_half,
+        "e_full": c.e_full,
+        "h": h,
+        "hh": 0.5 * h,
+        "h6": h / 6.0,
+        "drag": c.drag_over_m,
+        "tmax": c.tmax,
+        "n_steps": n_steps,
+        "motor_model": 1 if c.rotor_speed else 0,
+    }
 
 
 class Plant:
