@@ -77,17 +77,24 @@ def test_free_fall_matches_ballistic_parabola():
     np.testing.assert_allclose(s[QUAT], [1, 0, 0, 0], atol=1e-14)
 
 
+THRUST_LAG = CrazyflieParams(motor_model="thrust")
+ROTOR_LAG = CrazyflieParams(motor_model="rotor_speed")
+
+
 def test_motor_spin_down_in_free_fall():
-    """Motors at hover commanded to 0 decay as F0 exp(-t/tau); integrating the thrust twice,
-    z(t) = z0 + (4 F0 / m)(tau t - tau^2 (1 - exp(-t/tau))) - g t^2 / 2."""
+    """Motors at hover commanded to 0. Thrust lag: F = F0 exp(-t/tau). Rotor-speed lag:
+    w = w0 exp(-t/tau), so F = k w^2 = F0 exp(-2t/tau), a thrust lag of tau/2. Integrating
+    the thrust twice with time constant T: z(t) = z0 + (4 F0 / m)(T t - T^2 (1 - exp(-t/T)))
+    - g t^2 / 2."""
     f0 = P.hover_thrust_per_motor_n
     s0 = make_state((0, 0, 5.0), motor_forces_n=[f0] * 4)
-    t, tau = 0.5, P.motor_tau_s
-    s = run(s0, [0.0] * 4, 500)
-    z = 5.0 + 4 * f0 / P.mass_kg * (tau * t - tau**2 * (1 - math.exp(-t / tau)))
-    z -= 0.5 * GRAVITY_M_S2 * t * t
-    assert s[2] == pytest.approx(z, abs=1e-9)
-    np.testing.assert_allclose(s[MOTORS], f0 * math.exp(-t / tau), rtol=1e-12)
+    t = 0.5
+    for params, tc in ((THRUST_LAG, P.motor_tau_s), (ROTOR_LAG, 0.5 * P.motor_tau_s)):
+        s = run(s0, [0.0] * 4, 500, params)
+        z = 5.0 + 4 * f0 / P.mass_kg * (tc * t - tc**2 * (1 - math.exp(-t / tc)))
+        z -= 0.5 * GRAVITY_M_S2 * t * t
+        assert s[2] == pytest.approx(z, abs=1e-9)
+        np.testing.assert_allclose(s[MOTORS], f0 * math.exp(-t / tc), rtol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -130,15 +137,38 @@ def test_quaternion_norm_stays_one_under_torque():
 
 
 def test_motor_lag_step_response_reaches_63_percent_at_tau():
-    """First-order lag: F(t) = c (1 - exp(-t/tau)); at t = tau it is 63.2 % of the step."""
-    params = CrazyflieParams(motor_tau_s=0.05)  # 50 steps of 1 ms
+    """First-order lag from rest to command c. Thrust lag: F(t) = c (1 - exp(-t/tau)), 63.2 %
+    of the step at t = tau. Rotor-speed lag: w(t) = w_c (1 - exp(-t/tau)), so F = c (1 -
+    exp(-t/tau))^2: 63.2 % of the rotor speed and 40.0 % of the thrust at t = tau."""
     c = 0.1
-    s = make_state((0, 0, 1))
-    s = run(s, [c] * 4, 50, params)
-    np.testing.assert_allclose(s[MOTORS], c * (1 - math.exp(-1.0)), rtol=1e-12)
-    assert s[13] / c == pytest.approx(0.632, abs=1e-3)
-    s = run(s, [c] * 4, 250, params)  # 6 tau in total
-    assert s[13] == pytest.approx(c * (1 - math.exp(-6.0)), rel=1e-12)
+    for model, power in (("thrust", 1), ("rotor_speed", 2)):
+        params = CrazyflieParams(motor_tau_s=0.05, motor_model=model)  # 50 steps of 1 ms
+        s = run(make_state((0, 0, 1)), [c] * 4, 50, params)
+        np.testing.assert_allclose(s[MOTORS], c * (1 - math.exp(-1.0)) ** power, rtol=1e-12)
+        assert (s[13] / c) ** (1 / power) == pytest.approx(0.632, abs=1e-3)
+        s = run(s, [c] * 4, 250, params)  # 6 tau in total
+        assert s[13] == pytest.approx(c * (1 - math.exp(-6.0)) ** power, rel=1e-12)
+
+
+def test_rotor_speed_lag_rises_slower_than_it_falls():
+    """The asymmetry that separates the two models. With w lagged, a rise from 0 to F_max
+    reaches F_max / 2 when w reaches w_max / sqrt 2 (71 %): t = tau ln(1 / (1 - 1/sqrt 2))
+    = 1.23 tau; a fall from F_max to 0 reaches it when w has lost 29 %: t = tau ln(2) / 2
+    = 0.35 tau. With the thrust lag both take tau ln 2 = 0.69 tau. (1 ms steps; the
+    tolerance is the thrust's change over half a step.)"""
+    fmax = P.thrust_max_n
+    tau = 0.1
+    cases = (
+        ("rotor_speed", math.log(1.0 / (1.0 - 1.0 / math.sqrt(2.0))), 0.5 * math.log(2.0)),
+        ("thrust", math.log(2.0), math.log(2.0)),
+    )
+    for model, n_up, n_down in cases:
+        params = CrazyflieParams(motor_tau_s=tau, motor_model=model)
+        up = run(make_state((0, 0, 1)), [fmax] * 4, round(1000 * n_up * tau), params)
+        down = run(make_state((0, 0, 1), motor_forces_n=[fmax] * 4), [0.0] * 4,
+                   round(1000 * n_down * tau), params)  # fmt: skip
+        assert up[13] == pytest.approx(0.5 * fmax, rel=1e-2), model
+        assert down[13] == pytest.approx(0.5 * fmax, rel=1e-2), model
 
 
 def test_thrust_limits_clip_commands():
@@ -242,12 +272,16 @@ def test_batch_step_equals_single_step_and_n_steps():
     batched = step_batch(states, cmds)
     for i in range(5):
         np.testing.assert_allclose(batched[i], step(states[i], cmds[i]), rtol=1e-13, atol=1e-15)
-    drag = CrazyflieParams(rotor_drag_xy_kg_per_s=7.2e-3)
-    batched = step_batch(states, cmds, params=drag)
-    for i in range(5):
-        np.testing.assert_allclose(
-            batched[i], step(states[i], cmds[i], params=drag), rtol=1e-13, atol=1e-15
-        )
+    for other in (
+        CrazyflieParams(rotor_drag_xy_kg_per_s=7.2e-3),
+        CrazyflieParams(motor_model="rotor_speed"),
+        CrazyflieParams(motor_model="thrust"),
+    ):
+        batched = step_batch(states, cmds, params=other)
+        for i in range(5):
+            np.testing.assert_allclose(
+                batched[i], step(states[i], cmds[i], params=other), rtol=1e-13, atol=1e-15
+            )
     two = step(states[0], cmds[0], n_steps=2)
     np.testing.assert_allclose(two, step(step(states[0], cmds[0]), cmds[0]), rtol=1e-14, atol=1e-16)
 
