@@ -15,10 +15,13 @@ from safeyaw.sim.closed_loop import FlightOptions, controller_params, fly, run_f
 from safeyaw.sim.obstacles import ObstacleSet
 from safeyaw.sim.scenario import ScenarioError, apply_overrides, load_scenario
 
-#: No-obstacle tracking bounds [m] (measured: infinity RMS 0.020 / max 0.035, sine 0.004 /
-#: 0.011 with the default attitude gains).
+#: No-obstacle tracking bounds [m] (measured with the default attitude gains and the
+#: rotor-speed motor lag: infinity RMS 0.030 / max 0.107, sine RMS 0.004 / max 0.011). The
+#: infinity maximum is the altitude dip after the look-ahead yaw reference steps by about
+#: 45 deg at t = 0.23 s: the yaw torque drives two motors toward zero, and a rotor spun
+#: down comes back slowly (rotorpy's plant dips 0.103 m in the same flight).
 TRACK_RMS_M = 0.05
-TRACK_MAX_M = 0.1
+TRACK_MAX_M = 0.15
 #: C core vs reference closed loop over the first 1.5 s of a sine flight with tracked
 #: obstacles: position within 1e-5 m and psi_d within 0.05 deg (measured 1e-7 m, 0 deg):
 #: float32 vs float64 arithmetic only, the same tracks and the same plant.

@@ -49,13 +49,17 @@ motor_tau_s = 0.072
     published values, which is the conservative end for a safety study: yaw and attitude
     respond no faster than on the real motor. Faster motors are an override
     (``vehicle.motor_tau_s``).
-motor_model = "thrust"
+motor_model = "rotor_speed"
     What the lag acts on. ``"rotor_speed"``: [RP]'s model and where the 0.072 s figure
     comes from, a first-order lag on rotor speed w with thrust F = k_eta w^2, so sqrt(F)
-    follows the lag and large thrust changes are slower going down than a thrust lag
-    would make them. ``"thrust"``: the lag on each motor's thrust; the two agree for small
-    changes around hover (the small-signal time constant of F = k w^2 equals that of w)
-    and part when the motors saturate.
+    follows the lag: a motor spun down to a low thrust takes longer to come back up (to
+    half of F_max from rest in 1.23 tau) than it takes to fall (0.35 tau). ``"thrust"``
+    (the simulator's model before this choice, kept as an option): the lag on each
+    motor's thrust (0.69 tau either way). The two agree for small changes around hover
+    (the small-signal time constant of F = k w^2 equals that of w) and part when the
+    motors saturate: after the look-ahead yaw reference jumps by about 45 deg at t = 0.23
+    s on the infinity track, the altitude dips 0.10 m with the rotor-speed lag (rotorpy:
+    0.103 m) and 0.6 mm with the thrust lag.
 rotor_thrust_coeff_n_s2 = 2.3e-8
     [RP] k_eta, N/(rad/s)^2: converts thrust to rotor speed, w = sqrt(F / k_eta) (hover
     1764 rad/s). The plant's motion does not depend on it (the lag on w is the lag on
@@ -173,7 +177,7 @@ class CrazyflieParams:
     motor_tau_s: float = 0.072
     rotor_drag_xy_kg_per_s: float = 0.0
     uav_radius_m: float = 0.0685
-    motor_model: str = "thrust"
+    motor_model: str = "rotor_speed"
     rotor_thrust_coeff_n_s2: float = 2.3e-8
 
     #: Values of ``motor_model``.
