@@ -84,9 +84,13 @@ def test_c_plant_rejects_a_non_finite_command_and_keeps_the_state():
 
 
 def trace_equal(a, b) -> None:
-    for key in ("t_s", "r_m", "v_m_s", "yaw_rad", "psi_d_rad", "mu_m_s2", "qp_status", "tracked"):
+    keys = ("t_s", "r_m", "v_m_s", "yaw_rad", "psi_d_rad", "mu_m_s2", "qp_status", "tracked")
+    for key in (*keys, "flags"):
         assert np.array_equal(a.trace[key], b.trace[key]), key
     assert a.trace["detections"] == b.trace["detections"]
+    assert len(a.trace["tracks"]) == len(b.trace["tracks"]) == len(a.trace["t_s"])
+    for x, y in zip(a.trace["tracks"], b.trace["tracks"], strict=True):
+        assert all(np.array_equal(u, v) for u, v in zip(x, y, strict=True))
 
 
 @pytest.mark.parametrize("profile", ["infinity", "sine"])

@@ -12,6 +12,7 @@ SUBCOMMAND_MODULES = [
     "safeyaw.demo",
     "safeyaw.bench",
     "safeyaw.montecarlo",
+    "safeyaw.sim.causes",
     "safeyaw.plot",
     "safeyaw.animate",
     "safeyaw.cf.cli",

@@ -146,8 +146,8 @@ static int loop_ok(const sysim_loop_t *L, int k)
            L->input != NULL && L->out != NULL && L->tracks != NULL && L->t_s != NULL &&
            L->r_d_m != NULL && L->v_d_m_s != NULL && L->a_d_m_s2 != NULL && L->pos_m != NULL &&
            L->vel_m_s != NULL && L->quat != NULL && L->mu_m_s2 != NULL && L->psi_d_rad != NULL &&
-           L->qp_status != NULL && L->status != NULL && L->tracked != NULL && k >= 0 &&
-           k < L->n_ticks;
+           L->qp_status != NULL && L->status != NULL && L->tracked != NULL && L->flags != NULL &&
+           k >= 0 && k < L->n_ticks;
 }
 
 int sysim_observe(sysim_loop_t *L, int k)
@@ -207,6 +207,7 @@ int sysim_act(sysim_loop_t *L, int k)
     L->qp_status[k] = out->diag.qp_status;
     L->status[k] = st;
     L->tracked[k] = in->obstacles.count;
+    L->flags[k] = out->diag.flags;
     L->n_done = k + 1;
     int event = SYSIM_RUNNING;
     if (k + 1 < L->n_ticks) {

@@ -71,6 +71,7 @@ typedef struct {
     int *qp_status;         /* [n_ticks] */
     int *status;            /* [n_ticks] controller step status */
     int *tracked;           /* [n_ticks] tracks the controller saw */
+    int *flags;             /* [n_ticks] the step's sy_controller_flag_t bits */
     int n_done;             /* ticks with a control output */
     int error_status;       /* the error status (SYSIM_CONTROL_ERROR) */
     int error_in_predict;   /* 1: sy_tracks_predict failed, 0: the controller step */

@@ -74,6 +74,10 @@ class Detection:
         True horizontal distance from the UAV to the obstacle centre.
     bearing_rad : float, rad
         True inertial bearing of the obstacle centre from the UAV, in [-pi, pi).
+    velocity_m_s : (3,) ndarray or None, m/s
+        The obstacle's true velocity, when the frame carries it (the diagnostic
+        ``camera.velocity``: a sensor that measures velocity, like the app channel's
+        DETECTION flag bit 0); None for a position-only detection.
     """
 
     obstacle_id: int
@@ -81,6 +85,7 @@ class Detection:
     time_s: float
     range_m: float
     bearing_rad: float
+    velocity_m_s: np.ndarray | None = None
 
 
 def disc_in_range(rel_xy_m: np.ndarray, radius_m: float, range_m: float) -> np.ndarray:
@@ -225,6 +230,7 @@ class Camera:
         obstacle_positions_m,
         radius_m: float,
         rng: np.random.Generator | None = None,
+        obstacle_velocities_m_s=None,
     ) -> list[Detection]:
         """Detections of one frame captured at ``time_s``.
 
@@ -242,6 +248,9 @@ class Camera:
             Obstacle radius.
         rng : numpy.random.Generator, optional
             Source of the position noise; required when the noise is non-zero.
+        obstacle_velocities_m_s : (N, 3) array_like, m/s, optional
+            True obstacle velocities at ``time_s``: each detection then carries its
+            obstacle's (noise-free) velocity.
 
         Returns
         -------
@@ -263,5 +272,9 @@ class Camera:
                 pos[:2] += rng.normal(0.0, self.noise_std_m + self.noise_per_m * d, size=2)
             pos.setflags(write=False)
             bearing = float(wrap_angle(math.atan2(rel[i, 1], rel[i, 0])))
-            out.append(Detection(int(i), pos, float(time_s), d, bearing))
+            vel = None
+            if obstacle_velocities_m_s is not None:
+                vel = np.array(obstacle_velocities_m_s[i], dtype=float)
+                vel.setflags(write=False)
+            out.append(Detection(int(i), pos, float(time_s), d, bearing, vel))
         return out

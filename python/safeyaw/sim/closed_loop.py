@@ -91,6 +91,7 @@ from typing import Any
 
 import numpy as np
 
+from safeyaw.core._ffi import ffi, lib
 from safeyaw.errors import SafeyawError, Status
 from safeyaw.params import Sensor
 from safeyaw.reference.control import AttitudeParams, MixerParams
@@ -229,7 +230,9 @@ class FlightResult:
 
     ``trace`` keys: t_s (T,), r_m (T, 3), r_d_m (T, 3), v_m_s (T, 3), yaw_rad, psi_d_rad,
     mu_m_s2 (T, 3), qp_status, obstacles_m (T, N, 3) (truth), tracked (T,) count of tracks
-    the controller saw, detections: list of (t_capture, id); with the core backend also
+    the controller saw, flags (T,) the step's ``ControllerFlag`` bits, tracks: per tick the
+    obstacles the controller saw (ids, positions (n, 3), velocities (n, 3), tau_k),
+    detections: list of (t_capture, id); with the core backend also
     perception: per tick the controller's perception input (r_k, theta_k, h_k, tau_k)
     arrays, from which the risk density of that tick follows.
 
@@ -295,7 +298,6 @@ class _CoreStepper:
     """sy_controller_step with every struct allocated once; tracks predicted in place."""
 
     def __init__(self, params: ControllerParams, tracks) -> None:
-        from safeyaw.core._ffi import ffi, lib
         from safeyaw.core.controller import controller_params_to_c
 
         self._lib = lib
@@ -334,6 +336,19 @@ class _CoreStepper:
             out.diag.qp_status,
             status,
             self._obs.count,
+            out.diag.flags,
+        )
+
+    def tracks_input(self) -> tuple[np.ndarray, ...]:
+        """The last step's obstacles as the controller saw them (the tracks predicted to
+        the tick): ids, positions (n, 3) [m], velocities (n, 3) [m/s], tau_k [s]."""
+        obs = self._obs
+        n = obs.count
+        return _obstacle_arrays(
+            list(obs.id[0:n]),
+            np.frombuffer(ffi.buffer(obs.position_m), dtype=np.float32)[: 3 * n],
+            np.frombuffer(ffi.buffer(obs.velocity_mps), dtype=np.float32)[: 3 * n],
+            np.frombuffer(ffi.buffer(obs.tau_s), dtype=np.float32)[:n],
         )
 
     def perception_input(self) -> tuple[np.ndarray, ...]:
@@ -341,6 +356,16 @@ class _CoreStepper:
         pin = self._work.perception_in
         n = pin.count
         return tuple(np.array(list(a)[:n]) for a in (pin.r_m, pin.theta_rad, pin.h, pin.tau_s))
+
+
+def _obstacle_arrays(ids, pos, vel, tau) -> tuple[np.ndarray, ...]:
+    n = len(ids)
+    return (
+        np.asarray(ids, dtype=int),
+        np.asarray(pos, dtype=float).reshape(n, 3),
+        np.asarray(vel, dtype=float).reshape(n, 3),
+        np.asarray(tau, dtype=float).reshape(n),
+    )
 
 
 class _ReferenceStepper:
@@ -356,6 +381,7 @@ class _ReferenceStepper:
 
     def step(self, t, s, rd, vd, ad):
         obs = self._tracks.predict(t)
+        self._obs = obs
         vehicle = VehicleState(r_m=s[0:3], v_m_s=s[3:6], q=s[6:10], w_rad_s=s[10:13])
         sp = Setpoint(r_d_m=rd, v_d_m_s=vd, a_d_m_s2=ad)
         out = self._step(vehicle, sp, obs, t, self._state, self._params)
@@ -367,7 +393,13 @@ class _ReferenceStepper:
             int(out.diag.qp_status),
             int(out.status),
             obs.count,
+            int(out.diag.flags),
         )
+
+    def tracks_input(self) -> tuple[np.ndarray, ...]:
+        """As :meth:`_CoreStepper.tracks_input` (float32 values, from the C tracks)."""
+        o = self._obs
+        return _obstacle_arrays(o.id, o.position_m, o.velocity_mps, o.tau_s)
 
 
 # ------------------------------------------------------------------ the flight
@@ -445,6 +477,8 @@ def fly(
             "qp_status": log.qp[:n_done],
             "obstacles_m": obstacles.positions(t) if obstacles.count else np.zeros((n_ticks, 0, 3)),
             "tracked": log.tracked[:n_done],
+            "flags": log.flags[:n_done],
+            "tracks": log.tracks,
             "detections": sensing.detections,
         }
         if log.perception is not None:
@@ -483,9 +517,12 @@ class _Sensing:
         self.cost_s = 0.0
         self.frame_index: dict[int, int] = {}
         self.truth_at_capture = None
+        self.velocity_at_capture = None
         ticks: set[int] = set()
         if self.n_obs:
             self.truth_at_capture = obstacles.positions(t[capture_tick])  # (F, N, 3)
+            if cam_cfg.velocity:
+                self.velocity_at_capture = obstacles.velocities(t[capture_tick])
             self.frame_index = {int(k): i for i, k in enumerate(capture_tick)}
             ticks = {int(k) for k in capture_tick} | {
                 int(k) + self.latency_ticks for k in capture_tick
@@ -498,8 +535,9 @@ class _Sensing:
         tk = float(self.t[k])
         i = self.frame_index.get(k)
         if i is not None:
+            vel = None if self.velocity_at_capture is None else self.velocity_at_capture[i]
             dets = self.camera.detect(
-                tk, s[0:3], _yaw(s), self.truth_at_capture[i], self.radius, self.noise_rng
+                tk, s[0:3], _yaw(s), self.truth_at_capture[i], self.radius, self.noise_rng, vel
             )
             if dets:
                 self.pending.append((k + self.latency_ticks, dets))
@@ -508,7 +546,7 @@ class _Sensing:
         while pending and pending[0][0] <= k:
             _, dets = pending.pop(0)
             for d in dets:
-                upd(d.obstacle_id, d.position_m, radius, d.time_s, now_s=tk)
+                upd(d.obstacle_id, d.position_m, radius, d.time_s, d.velocity_m_s, now_s=tk)
         self.cost_s += time.perf_counter() - c0
 
 
@@ -524,11 +562,13 @@ class _FlightLog:
     qp: np.ndarray
     status: np.ndarray
     tracked: np.ndarray
+    flags: np.ndarray
     n_done: int = 0
     crash: str | None = None
     cost_control_s: float = 0.0
     cost_plant_s: float = 0.0
     perception: list[tuple[np.ndarray, ...]] | None = None
+    tracks: list[tuple[np.ndarray, ...]] | None = None
 
     @classmethod
     def empty(cls, n: int) -> _FlightLog:
@@ -536,6 +576,7 @@ class _FlightLog:
             pos=np.empty((n, 3)), vel=np.empty((n, 3)), q=np.empty((n, 4)),
             mu=np.empty((n, 3)), psi=np.empty(n), qp=np.zeros(n, dtype=np.int32),
             status=np.zeros(n, dtype=np.int32), tracked=np.zeros(n, dtype=np.int32),
+            flags=np.zeros(n, dtype=np.int32),
         )  # fmt: skip
 
 
@@ -555,6 +596,8 @@ def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_al
     record_perception = options.record and options.backend == "core"
     if record_perception:
         log.perception = []
+    if options.record:
+        log.tracks = []
     clock = time.perf_counter
     for k in range(n_ticks):
         tk = float(t[k])
@@ -567,7 +610,7 @@ def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_al
         sensing.at_tick(k, s_l)
         c1 = clock()
         try:
-            motors, mu, psi_d, qp_status, status, n_tr = stepper.step(
+            motors, mu, psi_d, qp_status, status, n_tr, flags = stepper.step(
                 tk, s_l, rd_l[k], vd_l[k], ad_l[k]
             )
         except SafeyawError as exc:
@@ -577,11 +620,14 @@ def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_al
         log.cost_control_s += c2 - c1
         if record_perception:
             log.perception.append(stepper.perception_input())
+        if options.record:
+            log.tracks.append(stepper.tracks_input())
         log.mu[k] = mu
         log.psi[k] = psi_d
         log.qp[k] = qp_status
         log.status[k] = status
         log.tracked[k] = n_tr
+        log.flags[k] = flags
         log.n_done = k + 1
         if k + 1 < n_ticks:
             s_l = advance(s_l, motors)
@@ -595,8 +641,6 @@ _EVENTS = {1: "ground", 2: "flipped"}  # sysim_event_t
 def _fly_compiled(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_all, ad_all):
     """The same loop with the compiled plant (``_plant.c``): C runs the ticks between
     camera events in one call; Python does the camera and the track updates at them."""
-    from safeyaw.core._ffi import ffi, lib
-
     n_ticks = len(t)
     log = _FlightLog.empty(n_ticks)
     stepper = _CoreStepper(params, tracks)
@@ -630,9 +674,11 @@ def _fly_compiled(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_
     loop.qp_status = ffi.from_buffer("int[]", log.qp)
     loop.status = ffi.from_buffer("int[]", log.status)
     loop.tracked = ffi.from_buffer("int[]", log.tracked)
+    loop.flags = ffi.from_buffer("int[]", log.flags)
     every_tick = options.record  # the trace records the perception input of every tick
     if every_tick:
         log.perception = []
+        log.tracks = []
     k = 0  # the next tick to fly
     event = 0
     for e in range(n_ticks) if every_tick else sensing.ticks:
@@ -649,6 +695,7 @@ def _fly_compiled(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_
             break
         if every_tick:
             log.perception.append(stepper.perception_input())
+            log.tracks.append(stepper.tracks_input())
         k = e + 1
     if event == 0 and k < n_ticks:
         event = lib.sysim_run(loop, k, n_ticks)

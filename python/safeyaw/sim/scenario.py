@@ -460,6 +460,10 @@ class CameraConfig(_Section):
         whatever its bearing (a 360 deg sensor with the same range and frame rate), to
         measure how well the controller avoids with perfect coverage. The controller's
         perception still uses half_fov_deg. Default false.
+    velocity : bool
+        Diagnostic only, never the study: every detection carries the obstacle's true
+        velocity (a sensor that measures it; the app channel's DETECTION flag bit 0), so
+        the tracks need not estimate it. Default false: position-only detections.
     """
 
     half_fov_deg: float = 43.5
@@ -469,6 +473,7 @@ class CameraConfig(_Section):
     noise_per_m: float = 0.0
     latency_s: float = 0.0
     all_round: bool = False
+    velocity: bool = False
 
     _SECTION: ClassVar[str] = "camera"
     _SPEC: ClassVar[dict[str, tuple]] = {
@@ -479,6 +484,7 @@ class CameraConfig(_Section):
         "noise_per_m": ("num", 0.0, 1.0),
         "latency_s": ("num", 0.0, 1.0),
         "all_round": ("bool",),
+        "velocity": ("bool",),
     }
 
     @property
