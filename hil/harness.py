@@ -32,7 +32,7 @@ replays every step on both, and compares them step by step. Float32 results are
 expected bit-identical (same core, same inputs); the report gives the mismatches,
 the largest differences, and p50/p99/max of round trip and on-board compute time.
 
-Run: ``PYTHONPATH=python python -m hil.harness --fake`` (udp fake, no hardware) or
+Run: ``python -m hil.harness --fake`` (udp fake, no hardware) or
 ``--uri radio://0/80/2M/E7E7E7E7E7`` (a Crazyflie with the app, on the ground).
 """
 
