@@ -24,14 +24,19 @@ static float sy_tracks_norm3(const float v[3])
 static sy_status_t sy_tracks_check_params(const sy_tracks_params_t *p)
 {
     if (!isfinite(p->timeout_s) || !isfinite(p->gain_pos) || !isfinite(p->gain_vel) ||
-        !isfinite(p->min_dt_s) || !isfinite(p->max_speed_mps)) {
+        !isfinite(p->min_dt_s) || !isfinite(p->max_speed_mps) || !isfinite(p->accel_std_mps2) ||
+        !isfinite(p->meas_std_m) || !isfinite(p->gate_nis)) {
         return SY_ERR_NONFINITE;
     }
     if (!(p->timeout_s > 0.0f && p->timeout_s <= SY_TRACK_TIMEOUT_MAX_S) ||
         !(p->gain_pos > 0.0f && p->gain_pos <= 1.0f) ||
         !(p->gain_vel >= 0.0f && p->gain_vel < 4.0f - 2.0f * p->gain_pos) ||
         !(p->min_dt_s >= 0.0f && p->min_dt_s <= 1.0f) ||
-        !(p->max_speed_mps > 0.0f && p->max_speed_mps <= SY_TRACK_SPEED_MAX_MPS)) {
+        !(p->max_speed_mps > 0.0f && p->max_speed_mps <= SY_TRACK_SPEED_MAX_MPS) ||
+        !(p->filter == SY_TRACK_FILTER_ALPHA_BETA || p->filter == SY_TRACK_FILTER_KALMAN) ||
+        !(p->accel_std_mps2 >= 0.0f && p->accel_std_mps2 <= SY_TRACK_ACCEL_MAX_MPS2) ||
+        !(p->meas_std_m > 0.0f && p->meas_std_m <= 1.0f) ||
+        !(p->gate_nis > 0.0f && p->gate_nis <= SY_TRACK_GATE_MAX)) {
         return SY_ERR_RANGE;
     }
     return SY_OK;
@@ -50,6 +55,10 @@ sy_tracks_params_t sy_tracks_params_default(void)
     p.gain_vel = 0.35f;
     p.min_dt_s = 1.0e-3f;
     p.max_speed_mps = 10.0f;
+    p.filter = SY_TRACK_FILTER_ALPHA_BETA;
+    p.accel_std_mps2 = 0.25f;
+    p.meas_std_m = 0.02f;
+    p.gate_nis = 11.34f;
     return p;
 }
 
@@ -78,9 +87,14 @@ sy_status_t sy_tracks_init(sy_tracks_t *tracks, const sy_tracks_params_t *params
             tr->position_m[k] = 0.0f;
             tr->velocity_mps[k] = 0.0f;
             tr->accel_mps2[k] = 0.0f;
+            tr->var_pos_m2[k] = 0.0f;
+            tr->cov_pos_vel_m2_s[k] = 0.0f;
+            tr->var_vel_m2_s2[k] = 0.0f;
+            tr->last_meas_m[k] = 0.0f;
         }
         tr->radius_m = 0.0f;
         tr->last_seen_s = 0.0f;
+        tr->manoeuvres = 0;
     }
     return SY_OK;
 }
@@ -108,6 +122,78 @@ static sy_status_t sy_tracks_check_detection(const sy_detection_t *d, float t_s)
     return SY_OK;
 }
 
+/* Kalman rules 1 and 2 of tracks.h: the state from the detection alone. */
+static void sy_tracks_kalman_start(const sy_tracks_params_t *p, sy_track_t *tr,
+                                   const sy_detection_t *d)
+{
+    const float r = p->meas_std_m * p->meas_std_m;
+    const float vv = d->has_velocity ? r : p->max_speed_mps * p->max_speed_mps;
+    int k;
+    for (k = 0; k < 3; ++k) {
+        tr->position_m[k] = d->position_m[k];
+        tr->velocity_mps[k] = d->has_velocity ? d->velocity_mps[k] : 0.0f;
+        tr->accel_mps2[k] = 0.0f;
+        tr->var_pos_m2[k] = r;
+        tr->cov_pos_vel_m2_s[k] = 0.0f;
+        tr->var_vel_m2_s2[k] = vv;
+    }
+}
+
+/* Kalman rule 3 of tracks.h: predict over dt, the manoeuvre test, the update (or the
+ * two-point restart). */
+static void sy_tracks_kalman_update(const sy_tracks_params_t *p, sy_track_t *tr,
+                                    const sy_detection_t *d, float dt)
+{
+    const float r = p->meas_std_m * p->meas_std_m;
+    const float a2 = p->accel_std_mps2 * p->accel_std_mps2;
+    const float dt2 = dt * dt;
+    float xp[3], e[3], pp[3], pv[3], vv[3];
+    float nis = 0.0f;
+    int k;
+    for (k = 0; k < 3; ++k) {
+        xp[k] = tr->position_m[k] + tr->velocity_mps[k] * dt;
+        e[k] = d->position_m[k] - xp[k];
+        pp[k] = tr->var_pos_m2[k] + 2.0f * dt * tr->cov_pos_vel_m2_s[k] +
+                dt2 * tr->var_vel_m2_s2[k] + 0.25f * a2 * dt2 * dt2;
+        pv[k] = tr->cov_pos_vel_m2_s[k] + dt * tr->var_vel_m2_s2[k] + 0.5f * a2 * dt2 * dt;
+        vv[k] = tr->var_vel_m2_s2[k] + a2 * dt2;
+        nis += e[k] * e[k] / (pp[k] + r);
+    }
+    if (dt > 0.0f && !(nis <= p->gate_nis)) {
+        /* a manoeuvre: restart from the last two detections */
+        for (k = 0; k < 3; ++k) {
+            tr->velocity_mps[k] = (d->position_m[k] - tr->last_meas_m[k]) / dt;
+            tr->position_m[k] = d->position_m[k];
+            tr->var_pos_m2[k] = r;
+            tr->cov_pos_vel_m2_s[k] = r / dt;
+            tr->var_vel_m2_s2[k] = 2.0f * r / dt2;
+        }
+        if (tr->manoeuvres < SY_TRACKS_SIGHTINGS_MAX) {
+            tr->manoeuvres++;
+        }
+        return;
+    }
+    for (k = 0; k < 3; ++k) {
+        const float s = pp[k] + r;
+        const float kp = pp[k] / s;
+        const float kv = pv[k] / s;
+        float npp, nvv, npv, lim;
+        tr->position_m[k] = xp[k] + kp * e[k];
+        tr->velocity_mps[k] += kv * e[k];
+        /* 1 - K_p as r / s: no cancellation when pp >> r (a new track) */
+        nvv = vv[k] - kv * pv[k];
+        npv = pv[k] * (r / s);
+        npp = pp[k] * (r / s);
+        npp = npp > 0.0f ? npp : 0.0f;
+        nvv = nvv > 0.0f ? nvv : 0.0f;
+        lim = sqrtf(npp * nvv);
+        npv = npv > lim ? lim : (npv < -lim ? -lim : npv);
+        tr->var_pos_m2[k] = npp;
+        tr->cov_pos_vel_m2_s[k] = npv;
+        tr->var_vel_m2_s2[k] = nvv;
+    }
+}
+
 /* Apply the filter of tracks.h to slot tr (new says rule 1). */
 static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
                                     const sy_detection_t *d, int is_new)
@@ -115,7 +201,29 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
     sy_status_t st = SY_OK;
     float speed;
     int k;
-    if (is_new) {
+    if (p->filter == SY_TRACK_FILTER_KALMAN) {
+        if (is_new || d->has_velocity) {
+            sy_tracks_kalman_start(p, tr, d);
+            tr->has_velocity = d->has_velocity ? 1 : 0;
+            if (is_new) {
+                tr->sightings = 1;
+                tr->manoeuvres = 0;
+            } else if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
+                tr->sightings++;
+            }
+        } else {
+            float dt = d->t_s - tr->last_seen_s;
+            if (dt < p->min_dt_s || !(dt > 0.0f)) {
+                dt = 0.0f;
+            } else {
+                tr->has_velocity = 1;
+                if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
+                    tr->sightings++;
+                }
+            }
+            sy_tracks_kalman_update(p, tr, d, dt);
+        }
+    } else if (is_new) {
         for (k = 0; k < 3; ++k) {
             tr->position_m[k] = d->position_m[k];
             tr->velocity_mps[k] = d->has_velocity ? d->velocity_mps[k] : 0.0f;
@@ -179,6 +287,9 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
         } else if (tr->position_m[k] < -SY_DISTANCE_MAX_M) {
             tr->position_m[k] = -SY_DISTANCE_MAX_M;
         }
+    }
+    for (k = 0; k < 3; ++k) {
+        tr->last_meas_m[k] = d->position_m[k];
     }
     tr->radius_m = d->radius_m;
     tr->last_seen_s = d->t_s;
@@ -351,6 +462,14 @@ int sy_tracks_check(const sy_tracks_t *tracks)
             continue;
         }
         ++n;
+        if (!sy_tracks_finite3(tr->var_pos_m2) || !sy_tracks_finite3(tr->cov_pos_vel_m2_s) ||
+            !sy_tracks_finite3(tr->last_meas_m) ||
+            !sy_tracks_within3(tr->last_meas_m, SY_DISTANCE_MAX_M) ||
+            !sy_tracks_finite3(tr->var_vel_m2_s2) || tr->var_pos_m2[0] < 0.0f ||
+            tr->var_pos_m2[1] < 0.0f || tr->var_pos_m2[2] < 0.0f || tr->var_vel_m2_s2[0] < 0.0f ||
+            tr->var_vel_m2_s2[1] < 0.0f || tr->var_vel_m2_s2[2] < 0.0f) {
+            return 0;
+        }
         if (tr->id < 0 || tr->id > SY_TRACK_ID_MAX || !sy_tracks_finite3(tr->position_m) ||
             !sy_tracks_finite3(tr->velocity_mps) || !sy_tracks_finite3(tr->accel_mps2) ||
             !sy_tracks_within3(tr->position_m, SY_DISTANCE_MAX_M) ||

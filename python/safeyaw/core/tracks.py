@@ -15,6 +15,10 @@ The filter, the prediction and the timeout are documented in
 - prediction at ``t``: ``tau = t - last_seen``, ``x + v tau``, ``v``; tracks with
   ``tau > timeout_s`` are left out and freed at the next update.
 
+With ``filter="kalman"`` the velocity comes from a constant-velocity Kalman filter per
+axis with a manoeuvre test instead (``tracks.h``; derivation and parameters in
+``docs/tracks.md``; the float64 reference is :mod:`safeyaw.reference.tracks`).
+
 Inputs are rounded to float32. Negative C statuses raise :class:`safeyaw.SafeyawError`
 (a ``ValueError``); shape and finiteness errors raise ``ValueError`` naming the
 parameter before the C core is called.
@@ -37,6 +41,10 @@ TRACK_ID_MAX = 65535  # SY_TRACK_ID_MAX
 TIME_MAX_S = 1.0e6  # SY_TRACK_TIME_MAX_S
 TIMEOUT_MAX_S = 1.0e4  # SY_TRACK_TIMEOUT_MAX_S
 SPEED_MAX_MPS = 1.0e3  # SY_TRACK_SPEED_MAX_MPS
+ACCEL_MAX_MPS2 = 1.0e3  # SY_TRACK_ACCEL_MAX_MPS2
+GATE_MAX = 1.0e6  # SY_TRACK_GATE_MAX
+#: Names of ``filter`` and their ``sy_track_filter_t`` values.
+FILTERS = {"alpha-beta": 0, "kalman": 1}
 
 
 def _finite(name: str, value: object) -> float:
@@ -73,7 +81,17 @@ class TracksParams:
     min_dt_s : float, s
         Sightings closer than this do not update the velocity, in [0, 1].
     max_speed_mps : float, m/s
-        Cap of the estimated speed, in (0, 1e3].
+        Cap of the estimated speed, in (0, 1e3]; with the Kalman filter also the velocity
+        std of a new track and of a re-opened one (any speed up to the cap).
+    filter : {"alpha-beta", "kalman"}
+        The velocity estimator.
+    accel_std_mps2 : float, m/s^2
+        Kalman: std of the obstacles' acceleration between manoeuvres, in [0, 1e3].
+    meas_std_m : float, m
+        Kalman: std of a detected position, in (0, 1].
+    gate_nis : float
+        Kalman: manoeuvre threshold on the normalised innovation squared of the three
+        axes, in (0, 1e6] (11.34: the 99 % point of chi-square with 3 degrees of freedom).
     """
 
     timeout_s: float = 1.0
@@ -81,9 +99,20 @@ class TracksParams:
     gain_vel: float = 0.35
     min_dt_s: float = 1.0e-3
     max_speed_mps: float = 10.0
+    filter: str = "alpha-beta"
+    accel_std_mps2: float = 0.25
+    meas_std_m: float = 0.02
+    gate_nis: float = 11.34
+
+    _FLOATS = (
+        "timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_mps", "accel_std_mps2",
+        "meas_std_m", "gate_nis",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
-        for name in ("timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_mps"):
+        if self.filter not in FILTERS:
+            raise ValueError(f"filter must be one of {list(FILTERS)}, got {self.filter!r}")
+        for name in self._FLOATS:
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         if not 0.0 < self.timeout_s <= TIMEOUT_MAX_S:
             raise ValueError(f"timeout_s must be in (0, {TIMEOUT_MAX_S:g}] s, got {self.timeout_s}")
@@ -100,6 +129,15 @@ class TracksParams:
             raise ValueError(
                 f"max_speed_mps must be in (0, {SPEED_MAX_MPS:g}] m/s, got {self.max_speed_mps}"
             )
+        if not 0.0 <= self.accel_std_mps2 <= ACCEL_MAX_MPS2:
+            raise ValueError(
+                f"accel_std_mps2 must be in [0, {ACCEL_MAX_MPS2:g}] m/s^2, "
+                f"got {self.accel_std_mps2}"
+            )
+        if not 0.0 < self.meas_std_m <= 1.0:
+            raise ValueError(f"meas_std_m must be in (0, 1] m, got {self.meas_std_m}")
+        if not 0.0 < self.gate_nis <= GATE_MAX:
+            raise ValueError(f"gate_nis must be in (0, {GATE_MAX:g}], got {self.gate_nis}")
 
     def _to_c(self, ffi_: object = ffi) -> object:
         """Fill an ``sy_tracks_params_t``."""
@@ -109,6 +147,10 @@ class TracksParams:
         c.gain_vel = self.gain_vel
         c.min_dt_s = self.min_dt_s
         c.max_speed_mps = self.max_speed_mps
+        c.filter = FILTERS[self.filter]
+        c.accel_std_mps2 = self.accel_std_mps2
+        c.meas_std_m = self.meas_std_m
+        c.gate_nis = self.gate_nis
         return c
 
 
@@ -118,7 +160,8 @@ class Track:
 
     Attributes: ``id``; ``position_m`` (3,) m at ``last_seen_s``; ``velocity_mps`` (3,) m/s;
     ``accel_mps2`` (3,) m/s^2 (0 in this version); ``radius_m``; ``last_seen_s``, s;
-    ``sightings``; ``has_velocity``; ``slot``.
+    ``sightings``; ``has_velocity``; ``slot``; Kalman: ``var_pos_m2``,
+    ``cov_pos_vel_m2_s``, ``var_vel_m2_s2`` (3,) per axis and ``manoeuvres``.
     """
 
     id: int
@@ -130,6 +173,10 @@ class Track:
     sightings: int
     has_velocity: bool
     slot: int
+    var_pos_m2: np.ndarray
+    cov_pos_vel_m2_s: np.ndarray
+    var_vel_m2_s2: np.ndarray
+    manoeuvres: int
 
 
 @dataclass(frozen=True)
@@ -315,6 +362,10 @@ class Tracks:
                     sightings=int(tr.sightings),
                     has_velocity=bool(tr.has_velocity),
                     slot=i,
+                    var_pos_m2=np.array(list(tr.var_pos_m2), dtype=float),
+                    cov_pos_vel_m2_s=np.array(list(tr.cov_pos_vel_m2_s), dtype=float),
+                    var_vel_m2_s2=np.array(list(tr.var_vel_m2_s2), dtype=float),
+                    manoeuvres=int(tr.manoeuvres),
                 )
             )
         return result

@@ -429,7 +429,7 @@ def fly(
     -------
     FlightResult
     """
-    from safeyaw.core.tracks import Tracks, TracksParams
+    from safeyaw.core.tracks import Tracks
 
     options = FlightOptions() if options is None else options
     wall0 = time.perf_counter()
@@ -444,7 +444,7 @@ def fly(
     noisy = scenario.camera.noise_std_m > 0 or scenario.camera.noise_per_m > 0
     if noisy and noise_rng is None:
         raise ValueError("camera noise is on: pass noise_rng")
-    tracks = Tracks(TracksParams(timeout_s=scenario.tracks.timeout_s))
+    tracks = Tracks(scenario.tracks.params())
     sensing = _Sensing(scenario, obstacles, t, tracks, noise_rng)
     veh = scenario.vehicle
     s0 = make_state(

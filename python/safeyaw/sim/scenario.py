@@ -518,12 +518,50 @@ class TracksConfig(_Section):
     defaults, so it no longer localises the obstacle. Shorter timeouts forget obstacles
     that are still a threat: the first study with the C default of 1 s dropped tracks
     of obstacles that went on to hit the UAV.
+
+    filter : {"alpha-beta", "kalman"}
+        The tracks' velocity estimator (``tracks.h``; ``docs/tracks.md``).
+    accel_std_mps2 : float, m/s^2
+        Kalman: the obstacles' acceleration the constant-velocity model follows as noise,
+        in [0, 1e3]. 0.25 m/s^2: the slow speed changes of a steadily moving obstacle (a
+        walking person's pace drifting by 0.5 m/s over 2 s); anything faster, a bounce
+        or a turn, is a manoeuvre for ``gate_nis``.
+    meas_std_m : float, m
+        Kalman: std of a detected position, in (0, 1]. 0.02 m: an AprilTag of 0.14 m at
+        the 1.5 m camera range spans about 20 px of the 320 px image (87 deg FOV), so
+        half-pixel corner errors put the centre off by about 4 cm in depth and 4 mm
+        across; 2 cm is their rounded isotropic mean (the simulated camera itself is
+        noise-free unless ``camera.noise_*`` says otherwise).
+    gate_nis : float
+        Kalman: the manoeuvre test's threshold on the normalised innovation squared of
+        the three axes, in (0, 1e6]. 11.34: the 99 % point of chi-square with 3 degrees
+        of freedom, so a target that moves as the model says trips it once in 100
+        frames (every 12 s at 8 Hz), which costs one two-point restart.
     """
 
     timeout_s: float = 3.0
+    filter: str = "alpha-beta"
+    accel_std_mps2: float = 0.25
+    meas_std_m: float = 0.02
+    gate_nis: float = 11.34
 
     _SECTION: ClassVar[str] = "tracks"
-    _SPEC: ClassVar[dict[str, tuple]] = {"timeout_s": ("num", 0.0, 1e4, OPEN_LO)}
+    _SPEC: ClassVar[dict[str, tuple]] = {
+        "timeout_s": ("num", 0.0, 1e4, OPEN_LO),
+        "filter": ("choice", ("alpha-beta", "kalman")),
+        "accel_std_mps2": ("num", 0.0, 1e3),
+        "meas_std_m": ("num", 0.0, 1.0, OPEN_LO),
+        "gate_nis": ("num", 0.0, 1e6, OPEN_LO),
+    }
+
+    def params(self):
+        """The :class:`safeyaw.core.tracks.TracksParams` of these settings."""
+        from safeyaw.core.tracks import TracksParams
+
+        return TracksParams(
+            timeout_s=self.timeout_s, filter=self.filter, accel_std_mps2=self.accel_std_mps2,
+            meas_std_m=self.meas_std_m, gate_nis=self.gate_nis,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

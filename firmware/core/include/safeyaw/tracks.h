@@ -7,8 +7,12 @@
  * expired (unseen longer than timeout_s at the update time). A full table
  * rejects the detection with SY_ERR_COUNT.
  *
- * Filter (per track, per axis; z = detected position, t = detection time,
- * dt = t - last_seen of the track, x, v = the track's estimates):
+ * Filter (params.filter): SY_TRACK_FILTER_ALPHA_BETA (the rules below) or
+ * SY_TRACK_FILTER_KALMAN (after them). Per track, per axis; z = detected
+ * position, t = detection time, dt = t - last_seen of the track, x, v = the
+ * track's estimates.
+ *
+ * Alpha-beta:
  *  1. first sighting (new id, or an expired track of that id):
  *       x = z; v = measured velocity if supplied, else 0; sightings = 1.
  *  2. a detection with a measured velocity v_z (has_velocity != 0):
@@ -24,6 +28,28 @@
  *  velocity kept at the cap is not reported again), and each position component is clamped to
  *  [-SY_DISTANCE_MAX_M, SY_DISTANCE_MAX_M] (no status: only the filter's
  *  overshoot can reach past it). The radius is the latest detection's.
+ *
+ * Kalman (constant velocity with white acceleration noise, one filter per axis
+ * on [x, v] with covariance P = [[pp, pv], [pv, vv]]; derivation in
+ * docs/tracks.md; sigma_a = accel_std_mps2, R = meas_std_m^2, V =
+ * max_speed_mps^2):
+ *  1. first sighting: x = z, pp = R, pv = 0; v = measured velocity with vv = R
+ *     (1/s^2) if supplied, else v = 0 with vv = V (any speed up to the cap).
+ *  2. a detection with a measured velocity: x = z, v = v_z, P as in 1.
+ *  3. otherwise predict over dt (dt = 0 when dt < min_dt_s: an update without
+ *     prediction): x_p = x + v dt, pp += 2 dt pv + dt^2 vv + q11, pv += dt vv
+ *     + q12, vv += q22 with q11 = sigma_a^2 dt^4 / 4, q12 = sigma_a^2 dt^3 / 2,
+ *     q22 = sigma_a^2 dt^2 (the acceleration held over dt).
+ *     Innovation e = z - x_p, S = pp + R, and the manoeuvre test: if dt > 0
+ *     and the sum over the axes of e^2 / S exceeds gate_nis (a bounce, a turn:
+ *     what constant velocity cannot explain), restart from the last two
+ *     detections z' (at last_seen) and z: x = z, v = (z - z') / dt, pp = R,
+ *     pv = R / dt, vv = 2 R / dt^2 (the two-point estimate's covariance).
+ *     Otherwise update: K_p = pp / S, K_v = pv / S, x = x_p + K_p e, v += K_v e,
+ *     vv -= K_v pv, pv *= R / S, pp *= R / S (= 1 - K_p; pp, vv floored at 0
+ *     and |pv| <= sqrt(pp vv) against float32 rounding).
+ *  The speed cap and the position clamp are those of the alpha-beta filter.
+ *
  * Acceleration: this version estimates none (constant-velocity model, as the
  * paper's obstacles); accel_mps2 is 0 and is passed to the controller as such.
  *
@@ -48,19 +74,32 @@
 #include "safeyaw/config.h"
 #include "safeyaw/status.h"
 
-#define SY_TRACK_ID_MAX        65535  /* ids are 16-bit on the app channel */
-#define SY_TRACK_TIME_MAX_S    1.0e6f /* largest time accepted [s] (about 11.6 days) */
-#define SY_TRACK_SPEED_MAX_MPS 1e3f   /* largest measured speed or max_speed_mps accepted [m/s] */
-#define SY_TRACK_TIMEOUT_MAX_S 1e4f   /* largest timeout_s accepted [s] */
+#define SY_TRACK_ID_MAX         65535  /* ids are 16-bit on the app channel */
+#define SY_TRACK_TIME_MAX_S     1.0e6f /* largest time accepted [s] (about 11.6 days) */
+#define SY_TRACK_SPEED_MAX_MPS  1e3f   /* largest measured speed or max_speed_mps accepted [m/s] */
+#define SY_TRACK_TIMEOUT_MAX_S  1e4f   /* largest timeout_s accepted [s] */
+#define SY_TRACK_ACCEL_MAX_MPS2 1e3f   /* largest accel_std_mps2 accepted [m/s^2] */
+#define SY_TRACK_GATE_MAX       1e6f   /* largest gate_nis accepted [-] */
 
 /* SY_CDEF_BEGIN */
+typedef enum {
+    SY_TRACK_FILTER_ALPHA_BETA = 0, /* fixed-gain alpha-beta filter */
+    SY_TRACK_FILTER_KALMAN = 1      /* constant-velocity Kalman filter with a manoeuvre test */
+} sy_track_filter_t;
+
 typedef struct {
     float
         timeout_s; /* tracks unseen longer than this are dropped, (0, SY_TRACK_TIMEOUT_MAX_S] [s] */
-    float gain_pos;      /* alpha-beta position gain, (0, 1] [-] */
-    float gain_vel;      /* alpha-beta velocity gain, [0, 4 - 2 gain_pos) (stable) [-] */
-    float min_dt_s;      /* sightings closer than this do not update the velocity, [0, 1] [s] */
-    float max_speed_mps; /* cap of the estimated speed |v|, (0, SY_TRACK_SPEED_MAX_MPS] [m/s] */
+    float gain_pos;       /* alpha-beta position gain, (0, 1] [-] */
+    float gain_vel;       /* alpha-beta velocity gain, [0, 4 - 2 gain_pos) (stable) [-] */
+    float min_dt_s;       /* sightings closer than this do not update the velocity, [0, 1] [s] */
+    float max_speed_mps;  /* cap of the estimated speed |v|, (0, SY_TRACK_SPEED_MAX_MPS] [m/s] */
+    int filter;           /* sy_track_filter_t */
+    float accel_std_mps2; /* Kalman: std of the obstacles' acceleration (process noise),
+                             [0, SY_TRACK_ACCEL_MAX_MPS2] [m/s^2] */
+    float meas_std_m;     /* Kalman: std of a detected position, (0, 1] [m] */
+    float gate_nis;       /* Kalman: manoeuvre test on the normalised innovation squared
+                             (3 axes), (0, SY_TRACK_GATE_MAX] [-] */
 } sy_tracks_params_t;
 
 typedef struct {
@@ -83,6 +122,13 @@ typedef struct {
     float accel_mps2[3];   /* acceleration estimate, 0 in this version [m/s^2] */
     float radius_m;        /* latest detected radius [m] */
     float last_seen_s;     /* time of the latest detection [s] */
+    float var_pos_m2[3];   /* Kalman: pp per axis, position variance at last_seen_s [m^2] */
+    float cov_pos_vel_m2_s[3]; /* Kalman: pv per axis [m^2/s] */
+    float var_vel_m2_s2[3];    /* Kalman: vv per axis, velocity variance [m^2/s^2] */
+    int manoeuvres;            /* Kalman: detections that failed the manoeuvre test
+                                  (saturates at 1000) [-] */
+    float last_meas_m[3];      /* the latest detected position (the manoeuvre restart's
+                                  first point) [m] */
 } sy_track_t;
 
 typedef struct {
@@ -105,7 +151,9 @@ typedef struct {
 
 /* timeout 1.0 s, gain_pos 0.7, gain_vel 0.35 (about the critically damped
  * alpha^2 / (2 - alpha) = 0.377), min_dt 1 ms, max_speed 10 m/s (chosen
- * here: several times the paper's obstacle speeds). */
+ * here: several times the paper's obstacle speeds), filter alpha-beta;
+ * Kalman: accel_std 0.25 m/s^2, meas_std 0.02 m, gate_nis 11.34 (the reasons
+ * are in docs/tracks.md). */
 sy_tracks_params_t sy_tracks_params_default(void);
 /* Empty table with a copy of the params. SY_ERR_NULL, SY_ERR_NONFINITE,
  * SY_ERR_RANGE (params outside the ranges above; table unchanged). */
