@@ -44,7 +44,7 @@ def fuzz_ready(tmp_path_factory):
 
 
 def test_targets_exist():
-    for name in ("fuzz_qp", "fuzz_perception", "fuzz_controller_step"):
+    for name in ("fuzz_qp", "fuzz_perception", "fuzz_controller_step", "fuzz_tracks"):
         assert name in TARGETS
 
 

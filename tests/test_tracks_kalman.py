@@ -170,6 +170,8 @@ def test_measured_velocity_restarts_the_state():
         ("accel_std_mps2", -0.1, Status.ERR_RANGE),
         ("accel_std_mps2", math.nan, Status.ERR_NONFINITE),
         ("meas_std_m", 0.0, Status.ERR_RANGE),
+        ("meas_std_m", 5e-5, Status.ERR_RANGE),  # R would underflow float32 arithmetic
+        ("max_speed_mps", 5e-4, Status.ERR_RANGE),
         ("meas_std_m", 1.5, Status.ERR_RANGE),
         ("gate_nis", 0.0, Status.ERR_RANGE),
         ("gate_nis", math.inf, Status.ERR_NONFINITE),

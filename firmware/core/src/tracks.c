@@ -32,10 +32,11 @@ static sy_status_t sy_tracks_check_params(const sy_tracks_params_t *p)
         !(p->gain_pos > 0.0f && p->gain_pos <= 1.0f) ||
         !(p->gain_vel >= 0.0f && p->gain_vel < 4.0f - 2.0f * p->gain_pos) ||
         !(p->min_dt_s >= 0.0f && p->min_dt_s <= 1.0f) ||
-        !(p->max_speed_mps > 0.0f && p->max_speed_mps <= SY_TRACK_SPEED_MAX_MPS) ||
+        !(p->max_speed_mps >= SY_TRACK_SPEED_MIN_MPS &&
+          p->max_speed_mps <= SY_TRACK_SPEED_MAX_MPS) ||
         !(p->filter == SY_TRACK_FILTER_ALPHA_BETA || p->filter == SY_TRACK_FILTER_KALMAN) ||
         !(p->accel_std_mps2 >= 0.0f && p->accel_std_mps2 <= SY_TRACK_ACCEL_MAX_MPS2) ||
-        !(p->meas_std_m > 0.0f && p->meas_std_m <= 1.0f) ||
+        !(p->meas_std_m >= SY_TRACK_MEAS_STD_MIN_M && p->meas_std_m <= 1.0f) ||
         !(p->gate_nis > 0.0f && p->gate_nis <= SY_TRACK_GATE_MAX)) {
         return SY_ERR_RANGE;
     }
@@ -213,7 +214,7 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
             }
         } else {
             float dt = d->t_s - tr->last_seen_s;
-            if (dt < p->min_dt_s || !(dt > 0.0f)) {
+            if (dt < p->min_dt_s || !(dt >= SY_TRACK_KALMAN_MIN_DT_S)) {
                 dt = 0.0f;
             } else {
                 tr->has_velocity = 1;

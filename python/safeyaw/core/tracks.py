@@ -41,6 +41,8 @@ TRACK_ID_MAX = 65535  # SY_TRACK_ID_MAX
 TIME_MAX_S = 1.0e6  # SY_TRACK_TIME_MAX_S
 TIMEOUT_MAX_S = 1.0e4  # SY_TRACK_TIMEOUT_MAX_S
 SPEED_MAX_MPS = 1.0e3  # SY_TRACK_SPEED_MAX_MPS
+SPEED_MIN_MPS = 1.0e-3  # SY_TRACK_SPEED_MIN_MPS
+MEAS_STD_MIN_M = 1.0e-4  # SY_TRACK_MEAS_STD_MIN_M
 ACCEL_MAX_MPS2 = 1.0e3  # SY_TRACK_ACCEL_MAX_MPS2
 GATE_MAX = 1.0e6  # SY_TRACK_GATE_MAX
 #: Names of ``filter`` and their ``sy_track_filter_t`` values.
@@ -81,14 +83,14 @@ class TracksParams:
     min_dt_s : float, s
         Sightings closer than this do not update the velocity, in [0, 1].
     max_speed_mps : float, m/s
-        Cap of the estimated speed, in (0, 1e3]; with the Kalman filter also the velocity
+        Cap of the estimated speed, in [1e-3, 1e3]; with the Kalman filter also the velocity
         std of a new track and of a re-opened one (any speed up to the cap).
     filter : {"alpha-beta", "kalman"}
         The velocity estimator.
     accel_std_mps2 : float, m/s^2
         Kalman: std of the obstacles' acceleration between manoeuvres, in [0, 1e3].
     meas_std_m : float, m
-        Kalman: std of a detected position, in (0, 1].
+        Kalman: std of a detected position, in [1e-4, 1].
     gate_nis : float
         Kalman: manoeuvre threshold on the normalised innovation squared of the three
         axes, in (0, 1e6] (11.34: the 99 % point of chi-square with 3 degrees of freedom).
@@ -125,17 +127,20 @@ class TracksParams:
             )
         if not 0.0 <= self.min_dt_s <= 1.0:
             raise ValueError(f"min_dt_s must be in [0, 1] s, got {self.min_dt_s}")
-        if not 0.0 < self.max_speed_mps <= SPEED_MAX_MPS:
+        if not SPEED_MIN_MPS <= self.max_speed_mps <= SPEED_MAX_MPS:
             raise ValueError(
-                f"max_speed_mps must be in (0, {SPEED_MAX_MPS:g}] m/s, got {self.max_speed_mps}"
+                f"max_speed_mps must be in [{SPEED_MIN_MPS:g}, {SPEED_MAX_MPS:g}] m/s, "
+                f"got {self.max_speed_mps}"
             )
         if not 0.0 <= self.accel_std_mps2 <= ACCEL_MAX_MPS2:
             raise ValueError(
                 f"accel_std_mps2 must be in [0, {ACCEL_MAX_MPS2:g}] m/s^2, "
                 f"got {self.accel_std_mps2}"
             )
-        if not 0.0 < self.meas_std_m <= 1.0:
-            raise ValueError(f"meas_std_m must be in (0, 1] m, got {self.meas_std_m}")
+        if not MEAS_STD_MIN_M <= self.meas_std_m <= 1.0:
+            raise ValueError(
+                f"meas_std_m must be in [{MEAS_STD_MIN_M:g}, 1] m, got {self.meas_std_m}"
+            )
         if not 0.0 < self.gate_nis <= GATE_MAX:
             raise ValueError(f"gate_nis must be in (0, {GATE_MAX:g}], got {self.gate_nis}")
 

@@ -90,7 +90,7 @@ class KalmanTrack:
         manoeuvre test (the velocity was re-opened)."""
         p = self.params
         dt = float(t_s) - self.t_s
-        if dt < p.min_dt_s or not dt > 0.0:
+        if dt < max(p.min_dt_s, 1e-4):  # 1e-4 s: SY_TRACK_KALMAN_MIN_DT_S
             dt = 0.0
         z = np.asarray(z, dtype=float)
         f = np.array([[1.0, dt], [0.0, 1.0]])

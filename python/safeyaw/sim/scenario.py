@@ -527,7 +527,7 @@ class TracksConfig(_Section):
         walking person's pace drifting by 0.5 m/s over 2 s); anything faster, a bounce
         or a turn, is a manoeuvre for ``gate_nis``.
     meas_std_m : float, m
-        Kalman: std of a detected position, in (0, 1]. 0.02 m: an AprilTag of 0.14 m at
+        Kalman: std of a detected position, in [1e-4, 1]. 0.02 m: an AprilTag of 0.14 m at
         the 1.5 m camera range spans about 20 px of the 320 px image (87 deg FOV), so
         half-pixel corner errors put the centre off by about 4 cm in depth and 4 mm
         across; 2 cm is their rounded isotropic mean (the simulated camera itself is
@@ -550,7 +550,7 @@ class TracksConfig(_Section):
         "timeout_s": ("num", 0.0, 1e4, OPEN_LO),
         "filter": ("choice", ("alpha-beta", "kalman")),
         "accel_std_mps2": ("num", 0.0, 1e3),
-        "meas_std_m": ("num", 0.0, 1.0, OPEN_LO),
+        "meas_std_m": ("num", 1e-4, 1.0),
         "gate_nis": ("num", 0.0, 1e6, OPEN_LO),
     }
 

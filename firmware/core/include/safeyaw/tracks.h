@@ -36,8 +36,9 @@
  *  1. first sighting: x = z, pp = R, pv = 0; v = measured velocity with vv = R
  *     (1/s^2) if supplied, else v = 0 with vv = V (any speed up to the cap).
  *  2. a detection with a measured velocity: x = z, v = v_z, P as in 1.
- *  3. otherwise predict over dt (dt = 0 when dt < min_dt_s: an update without
- *     prediction): x_p = x + v dt, pp += 2 dt pv + dt^2 vv + q11, pv += dt vv
+ *  3. otherwise predict over dt (dt = 0 when dt < max(min_dt_s,
+ *     SY_TRACK_KALMAN_MIN_DT_S): an update without prediction): x_p = x + v dt, pp += 2 dt pv +
+ * dt^2 vv + q11, pv += dt vv
  *     + q12, vv += q22 with q11 = sigma_a^2 dt^4 / 4, q12 = sigma_a^2 dt^3 / 2,
  *     q22 = sigma_a^2 dt^2 (the acceleration held over dt).
  *     Innovation e = z - x_p, S = pp + R, and the manoeuvre test: if dt > 0
@@ -78,8 +79,13 @@
 #define SY_TRACK_TIME_MAX_S     1.0e6f /* largest time accepted [s] (about 11.6 days) */
 #define SY_TRACK_SPEED_MAX_MPS  1e3f   /* largest measured speed or max_speed_mps accepted [m/s] */
 #define SY_TRACK_TIMEOUT_MAX_S  1e4f   /* largest timeout_s accepted [s] */
-#define SY_TRACK_ACCEL_MAX_MPS2 1e3f   /* largest accel_std_mps2 accepted [m/s^2] */
-#define SY_TRACK_GATE_MAX       1e6f   /* largest gate_nis accepted [-] */
+#define SY_TRACK_SPEED_MIN_MPS  1e-3f  /* smallest max_speed_mps accepted [m/s] */
+#define SY_TRACK_MEAS_STD_MIN_M 1e-4f  /* smallest meas_std_m accepted (R >= 1e-8 m^2) [m] */
+#define SY_TRACK_KALMAN_MIN_DT_S                                                                   \
+    1e-4f                            /* Kalman: shorter intervals update without a                 \
+                                        prediction, whatever min_dt_s [s] */
+#define SY_TRACK_ACCEL_MAX_MPS2 1e3f /* largest accel_std_mps2 accepted [m/s^2] */
+#define SY_TRACK_GATE_MAX       1e6f /* largest gate_nis accepted [-] */
 
 /* SY_CDEF_BEGIN */
 typedef enum {
@@ -93,11 +99,13 @@ typedef struct {
     float gain_pos;       /* alpha-beta position gain, (0, 1] [-] */
     float gain_vel;       /* alpha-beta velocity gain, [0, 4 - 2 gain_pos) (stable) [-] */
     float min_dt_s;       /* sightings closer than this do not update the velocity, [0, 1] [s] */
-    float max_speed_mps;  /* cap of the estimated speed |v|, (0, SY_TRACK_SPEED_MAX_MPS] [m/s] */
+    float max_speed_mps;  /* cap of the estimated speed |v|, [SY_TRACK_SPEED_MIN_MPS,
+                             SY_TRACK_SPEED_MAX_MPS] [m/s] */
     int filter;           /* sy_track_filter_t */
     float accel_std_mps2; /* Kalman: std of the obstacles' acceleration (process noise),
                              [0, SY_TRACK_ACCEL_MAX_MPS2] [m/s^2] */
-    float meas_std_m;     /* Kalman: std of a detected position, (0, 1] [m] */
+    float meas_std_m;     /* Kalman: std of a detected position, [SY_TRACK_MEAS_STD_MIN_M, 1]
+                             [m] */
     float gate_nis;       /* Kalman: manoeuvre test on the normalised innovation squared
                              (3 axes), (0, SY_TRACK_GATE_MAX] [-] */
 } sy_tracks_params_t;
