@@ -5,7 +5,10 @@ One Python source of truth for the host tools and the udp fake:
 :data:`APP_LOGS` list exactly its ``PARAM_ADD`` / ``LOG_ADD`` entries, in order, with
 the same types and the same target fields. :data:`FIRMWARE_PARAMS` and
 :data:`FIRMWARE_LOGS` are the few crazyflie-firmware names the tools use (they exist
-with or without the app).
+with or without the app): the standard entries that cfclient and common scripts read,
+each :class:`FirmwareEntry` naming the crazyflie-firmware file that defines it
+(``tests/test_cf_firmware_names.py`` greps a checkout for every one when
+``CRAZYFLIE_BASE`` is set).
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ __all__ = [
     "APP_LOGS",
     "APP_PARAMS",
     "CONTROLLER_OOT",
+    "DECKS",
     "FIRMWARE_LOGS",
     "FIRMWARE_PARAMS",
+    "PID_GAINS",
     "POSE_LOGS",
     "Entry",
+    "FirmwareEntry",
     "full_name",
     "read",
     "resolve",
@@ -38,7 +44,24 @@ class Entry(NamedTuple):
     address: str
 
 
-def full_name(entry: Entry) -> str:
+class FirmwareEntry(NamedTuple):
+    """One crazyflie-firmware PARAM or LOG entry that the udp fake serves.
+
+    ``ctype`` is the firmware's macro type with its flags as written there (e.g.
+    ``PARAM_UINT8 | PARAM_RONLY``), ``address`` the fake's field that holds the value
+    (``firmware.*``, see :class:`safeyaw.cf.fake.FirmwareState`) and ``source`` the
+    firmware file (relative to a crazyflie-firmware checkout) whose
+    ``PARAM_GROUP_START`` / ``LOG_GROUP_START`` block defines it.
+    """
+
+    group: str
+    name: str
+    ctype: str
+    address: str
+    source: str
+
+
+def full_name(entry: Entry | FirmwareEntry) -> str:
     """``group.name`` as cflib spells it."""
     return f"{entry.group}.{entry.name}"
 
@@ -172,15 +195,236 @@ APP_LOGS: tuple[Entry, ...] = tuple(
     )
 )
 
-# crazyflie-firmware names (stabilizer.c, estimator state logs); the address is a label.
-FIRMWARE_PARAMS: tuple[Entry, ...] = (
-    Entry("stabilizer", "controller", "PARAM_UINT8", "firmware.controller"),
+# ---- crazyflie-firmware names (read from crazyflie-firmware 2026.08; facts, not code) ----
+
+_RO = " | PARAM_RONLY"
+_STAB = "src/modules/src/stabilizer.c"
+_SUP = "src/modules/src/supervisor.c"
+_DECK = "src/deck/drivers/src/"
+
+
+def _fw(
+    kind: str, group: str, source: str, rows: list[tuple[str, str, str]]
+) -> list[FirmwareEntry]:
+    return [
+        FirmwareEntry(group, name, f"{kind}_{ctype}", f"firmware.{address}", source)
+        for name, ctype, address in rows
+    ]
+
+
+#: Deck presence params (``deck.*``, ``PARAM_UINT8 | PARAM_RONLY``, 1 when the deck's
+#: driver initialised) and the driver file of each: every deck driver a default cf2
+#: build compiles (Kconfig ``default y``) plus ``bcZRanger`` (Z-ranger V1, ``default n``
+#: since the deck is discontinued), which cfclient's flight tab reads unconditionally.
+DECKS: dict[str, str] = {
+    "bcActiveMarker": "activeMarkerDeck.c",
+    "bcAI": "aideck.c",
+    "bcBuzzer": "buzzdeck.c",
+    "bcCam": "bccam_deck.c",
+    "bcColorLedBot": "color_led_deck.c",
+    "bcColorLedTop": "color_led_deck.c",
+    "bcDWM1000": "locodeck.c",
+    "bcFlow": "flowdeck_v1v2.c",
+    "bcFlow2": "flowdeck_v1v2.c",
+    "bcLedRing": "ledring12.c",
+    "bcLighthouse4": "lighthouse.c",
+    "bcLoco": "locodeck.c",
+    "bcMultiranger": "multiranger.c",
+    "bcOA": "oa.c",
+    "bcUSD": "usddeck.c",
+    "bcZRanger": "zranger.c",
+    "bcZRanger2": "zranger2.c",
+}
+
+FIRMWARE_PARAMS: tuple[FirmwareEntry, ...] = tuple(
+    _fw(
+        "PARAM",
+        "stabilizer",
+        _STAB,
+        [("estimator", "UINT8", "estimator"), ("controller", "UINT8", "controller")],
+    )
+    + [
+        FirmwareEntry("deck", name, "PARAM_UINT8" + _RO, f"firmware.deck.{name}", _DECK + src)
+        for name, src in DECKS.items()
+    ]
+    + _fw(
+        "PARAM",
+        "firmware",
+        "src/utils/src/version.vtpl",
+        [
+            ("revision0", "UINT32" + _RO, "revision0"),
+            ("revision1", "UINT16" + _RO, "revision1"),
+            ("modified", "UINT8" + _RO, "modified"),
+        ],
+    )
+    + _fw(
+        "PARAM",
+        "imu_sensors",
+        "src/hal/src/sensors_bmi088_bmp3xx.c",
+        [("BMP3XX", "UINT8" + _RO, "baro_present")],
+    )
+    + _fw(
+        "PARAM",
+        "system",
+        "src/modules/src/system.c",
+        [("selftestPassed", "INT8" + _RO, "selftest"), ("assertInfo", "UINT8", "assert_info")],
+    )
+    + _fw("PARAM", "system", "src/modules/src/sysload.c", [("taskDump", "UINT8", "task_dump")])
+    + _fw("PARAM", "system", "src/hal/src/storage.c", [("storageStats", "UINT8", "storage_stats")])
+    + _fw(
+        "PARAM",
+        "health",
+        "src/modules/src/health.c",
+        [("startPropTest", "UINT8", "prop_test"), ("startBatTest", "UINT8", "bat_test")],
+    )
+    + _fw(
+        "PARAM", "commander", "src/modules/src/commander.c", [("enHighLevel", "UINT8", "hl_enable")]
+    )
+    + _fw(
+        "PARAM",
+        "flightmode",
+        "src/modules/src/crtp_commander_rpyt.c",
+        [("althold", "UINT8", "alt_hold")],
+    )
 )
+
+#: PID gains (``PARAM_FLOAT | PARAM_PERSISTENT``) that cfclient's Tuning tab binds,
+#: with the firmware's defaults (``platform_defaults_cf2.h``): group -> (source file,
+#: [(name, default)]); ``posCtlPid.thrustBase`` is ``PARAM_UINT16 | PARAM_PERSISTENT``.
+_PID_SRC = "src/modules/src/controller/"
+_KS = ("kp", "ki", "kd", "kff")
+PID_GAINS: dict[str, tuple[str, list[tuple[str, float]]]] = {
+    "pid_rate": (
+        _PID_SRC + "attitude_pid_controller.c",
+        [(f"{a}_{k}", v) for a, vs in (("roll", (250.0, 500.0, 2.5, 0.0)),
+         ("pitch", (250.0, 500.0, 2.5, 0.0)), ("yaw", (120.0, 16.7, 0.0, 0.0)))
+         for k, v in zip(_KS, vs, strict=True)],
+    ),
+    "pid_attitude": (
+        _PID_SRC + "attitude_pid_controller.c",
+        [(f"{a}_{k}", v) for a, vs in (("roll", (6.0, 3.0, 0.0, 0.0)),
+         ("pitch", (6.0, 3.0, 0.0, 0.0)), ("yaw", (6.0, 1.0, 0.35, 0.0)))
+         for k, v in zip(_KS, vs, strict=True)],
+    ),
+    "velCtlPid": (
+        _PID_SRC + "position_controller_pid.c",
+        [(f"v{a}{k}", v) for a, vs in (("x", (25.0, 1.0, 0.0, 0.0)),
+         ("y", (25.0, 1.0, 0.0, 0.0)), ("z", (25.0, 15.0, 0.0, 0.0)))
+         for k, v in zip(("Kp", "Ki", "Kd", "KFF"), vs, strict=True)],
+    ),
+    "posCtlPid": (
+        _PID_SRC + "position_controller_pid.c",
+        [(f"{a}{k}", v) for a, vs in (("x", (2.0, 0.0, 0.0, 0.0)),
+         ("y", (2.0, 0.0, 0.0, 0.0)), ("z", (2.0, 0.5, 0.0, 0.0)))
+         for k, v in zip(("Kp", "Ki", "Kd", "Kff"), vs, strict=True)]
+        + [("thrustBase", 36000.0)],
+    ),
+}  # fmt: skip
+
+FIRMWARE_PARAMS += tuple(
+    FirmwareEntry(
+        group,
+        name,
+        ("PARAM_UINT16" if name == "thrustBase" else "PARAM_FLOAT") + " | PARAM_PERSISTENT",
+        f"firmware.{group}.{name}",
+        source,
+    )
+    for group, (source, rows) in PID_GAINS.items()
+    for name, _ in rows
+)
+
 #: The pose the mixed-reality tool reads: position [m], yaw [deg] (state_t units).
-POSE_LOGS: tuple[Entry, ...] = (
-    Entry("stateEstimate", "x", "LOG_FLOAT", "firmware.x_m"),
-    Entry("stateEstimate", "y", "LOG_FLOAT", "firmware.y_m"),
-    Entry("stateEstimate", "z", "LOG_FLOAT", "firmware.z_m"),
-    Entry("stateEstimate", "yaw", "LOG_FLOAT", "firmware.yaw_deg"),
+POSE_LOGS: tuple[FirmwareEntry, ...] = tuple(
+    _fw(
+        "LOG",
+        "stateEstimate",
+        _STAB,
+        [("x", "FLOAT", "x_m"), ("y", "FLOAT", "y_m"), ("z", "FLOAT", "z_m")],
+    )
+    + _fw("LOG", "stateEstimate", _STAB, [("yaw", "FLOAT", "yaw_deg")])
 )
-FIRMWARE_LOGS: tuple[Entry, ...] = POSE_LOGS
+
+_XYZ = ("x", "y", "z")
+FIRMWARE_LOGS: tuple[FirmwareEntry, ...] = tuple(
+    _fw(
+        "LOG",
+        "stabilizer",
+        _STAB,
+        [
+            ("roll", "FLOAT", "roll_deg"),
+            ("pitch", "FLOAT", "pitch_deg"),
+            ("yaw", "FLOAT", "yaw_deg"),
+            ("thrust", "FLOAT", "control_thrust"),
+        ],
+    )
+    + list(POSE_LOGS[:3])
+    + _fw(
+        "LOG",
+        "stateEstimate",
+        _STAB,
+        [(f"v{a}", "FLOAT", f"v_m_s[{i}]") for i, a in enumerate(_XYZ)],
+    )
+    + _fw(
+        "LOG", "stateEstimate", _STAB, [(f"a{a}", "FLOAT", f"a_g[{i}]") for i, a in enumerate(_XYZ)]
+    )
+    + _fw(
+        "LOG",
+        "stateEstimate",
+        _STAB,
+        [("roll", "FLOAT", "roll_deg"), ("pitch", "FLOAT", "pitch_deg")],
+    )
+    + list(POSE_LOGS[3:])
+    + _fw(
+        "LOG",
+        "stateEstimate",
+        _STAB,
+        [(f"q{a}", "FLOAT", f"q_xyzw[{i}]") for i, a in enumerate(("x", "y", "z", "w"))],
+    )
+    + _fw("LOG", "acc", _STAB, [(a, "FLOAT", f"acc_g[{i}]") for i, a in enumerate(_XYZ)])
+    + _fw("LOG", "gyro", _STAB, [(a, "FLOAT", f"gyro_deg_s[{i}]") for i, a in enumerate(_XYZ)])
+    + _fw(
+        "LOG",
+        "controller",
+        "src/modules/src/controller/controller_pid.c",
+        [(f"{a}", "FLOAT", f"pid_att_deg[{i}]") for i, a in enumerate(("roll", "pitch", "yaw"))]
+        + [
+            (f"{a}Rate", "FLOAT", f"pid_rate_deg_s[{i}]")
+            for i, a in enumerate(("roll", "pitch", "yaw"))
+        ],
+    )
+    + _fw(
+        "LOG",
+        "posCtl",
+        "src/modules/src/controller/position_controller_pid.c",
+        [(f"targetV{a.upper()}", "FLOAT", f"pid_target_v_m_s[{i}]") for i, a in enumerate(_XYZ)]
+        + [(f"target{a.upper()}", "FLOAT", f"pid_target_m[{i}]") for i, a in enumerate(_XYZ)],
+    )
+    + _fw(
+        "LOG",
+        "motor",
+        "src/drivers/src/motors.c",
+        [(f"m{i + 1}", "UINT16", f"motor[{i}]") for i in range(4)],
+    )
+    + _fw(
+        "LOG",
+        "pm",
+        "src/hal/src/pm_stm32f4.c",
+        [
+            ("vbat", "FLOAT", "vbat_v"),
+            ("vbatMV", "UINT16", "vbat_mv"),
+            ("state", "INT8", "pm_state"),
+        ],
+    )
+    + _fw("LOG", "radio", "src/hal/src/radiolink.c", [("rssi", "UINT8", "rssi")])
+    + _fw(
+        "LOG",
+        "sys",
+        _SUP,
+        [
+            ("canfly", "UINT8", "can_fly"),
+            ("isFlying", "UINT8", "is_flying"),
+            ("isTumbled", "UINT8", "is_tumbled"),
+        ],
+    )
+    + _fw("LOG", "supervisor", _SUP, [("info", "UINT16", "supervisor_info")])
+)
