@@ -1,5 +1,6 @@
 """The C obstacle-track table against an independent NumPy model of the filter documented
-in ``firmware/core/include/safeyaw/tracks.h``: prediction, tau, timeout, capacity, id
+in ``firmware/core/include/safeyaw/tracks.h`` with the alpha-beta filter (the Kalman
+filter, the default, is tests/test_tracks_kalman.py): prediction, tau, timeout, capacity, id
 reuse, and bad inputs (C statuses with the table unchanged, ValueError naming the
 parameter in the wrapper)."""
 
@@ -15,6 +16,7 @@ from safeyaw.core.tracks import MAX_TRACKS, Tracks, TracksParams
 from safeyaw.errors import SafeyawError, Status
 
 F32 = np.float32
+AB = TracksParams(filter="alpha-beta")
 EPS32 = float(np.finfo(np.float32).eps)
 
 
@@ -132,7 +134,7 @@ def test_constant_velocity_target_is_tracked_exactly() -> None:
     model)."""
     rng = np.random.default_rng(1)
     for _ in range(20):
-        tr = Tracks()
+        tr = Tracks(AB)
         x0 = rng.uniform(-5, 5, 3)
         v = rng.uniform(-2, 2, 3)
         t = 0.0
@@ -153,6 +155,7 @@ def test_random_sequences_match_model() -> None:
     seen: set[Status] = set()
     for trial in range(25):
         p = TracksParams(
+            filter="alpha-beta",
             timeout_s=float(rng.uniform(0.2, 2.0)),
             gain_pos=float(rng.uniform(0.1, 1.0)),
             gain_vel=float(rng.uniform(0.0, 0.8)),
@@ -199,7 +202,7 @@ def test_random_sequences_match_model() -> None:
 
 
 def test_prediction_and_tau() -> None:
-    tr = Tracks(TracksParams(timeout_s=1.0))
+    tr = Tracks(TracksParams(filter="alpha-beta", timeout_s=1.0))
     tr.update(1, [0, 0, 1], 0.1, 10.0, velocity_mps=[1.0, -2.0, 0.5])
     out = tr.predict(10.5)
     np.testing.assert_allclose(out.position_m[0], [0.5, -1.0, 1.25], atol=1e-5)
@@ -214,7 +217,7 @@ def test_prediction_and_tau() -> None:
 
 
 def test_timeout_drops_and_frees() -> None:
-    tr = Tracks(TracksParams(timeout_s=0.5))
+    tr = Tracks(TracksParams(filter="alpha-beta", timeout_s=0.5))
     tr.update(1, [0, 0, 0], 0.1, 0.0)
     tr.update(2, [1, 0, 0], 0.1, 0.4)
     assert list(tr.predict(0.45).id) == [1, 2]
@@ -228,7 +231,7 @@ def test_timeout_drops_and_frees() -> None:
 
 
 def test_expired_id_restarts_as_new_track() -> None:
-    tr = Tracks(TracksParams(timeout_s=0.5))
+    tr = Tracks(TracksParams(filter="alpha-beta", timeout_s=0.5))
     tr.update(4, [0, 0, 0], 0.1, 0.0)
     tr.update(4, [0.1, 0, 0], 0.1, 0.1)
     assert tr.tracks()[0].velocity_mps[0] == pytest.approx(1.0, rel=1e-5)
@@ -241,7 +244,7 @@ def test_expired_id_restarts_as_new_track() -> None:
 
 
 def test_capacity_and_id_reuse() -> None:
-    tr = Tracks()
+    tr = Tracks(AB)
     for i in range(MAX_TRACKS):
         tr.update(100 + i, [i, 0, 0], 0.1, 0.01 * i)
     assert tr.count == MAX_TRACKS
@@ -271,7 +274,7 @@ def test_capacity_and_id_reuse() -> None:
 
 
 def test_speed_cap() -> None:
-    tr = Tracks(TracksParams(max_speed_mps=10.0))
+    tr = Tracks(TracksParams(filter="alpha-beta", max_speed_mps=10.0))
     tr.update(1, [0, 0, 0], 0.1, 0.0)
     assert tr.update(1, [1, 0, 0], 0.1, 0.01) == Status.CLAMPED  # 100 m/s two-point start
     (track,) = tr.tracks()
@@ -317,7 +320,7 @@ NAN, INF = math.nan, math.inf
     ],
 )
 def test_bad_detections_leave_table_unchanged(fields: dict, now: float, status: Status) -> None:
-    tr = Tracks()
+    tr = Tracks(AB)
     tr.update(3, [0, 0, 0], 0.1, 0.8)
     tr.update(3, [0.1, 0, 0], 0.1, 0.9)
     before = tr.snapshot()
@@ -326,14 +329,14 @@ def test_bad_detections_leave_table_unchanged(fields: dict, now: float, status: 
 
 
 def test_nan_velocity_without_flag_is_ignored() -> None:
-    tr = Tracks()
+    tr = Tracks(AB)
     d = _detection(velocity_mps=[NAN, NAN, NAN], has_velocity=0)
     assert lib.sy_tracks_update(tr.cdata, d, 1.0) == Status.OK
     assert np.all(np.isfinite(tr.tracks()[0].velocity_mps))
 
 
 def test_null_and_bad_calls() -> None:
-    tr = Tracks()
+    tr = Tracks(AB)
     out = ffi.new("sy_obstacle_set_t *")
     p = ffi.new("sy_tracks_params_t *", lib.sy_tracks_params_default())
     assert lib.sy_tracks_init(ffi.NULL, p) == Status.ERR_NULL
@@ -383,7 +386,7 @@ def test_bad_params(field: str, value: float, status: Status) -> None:
 
 def test_defaults_agree() -> None:
     c = lib.sy_tracks_params_default()
-    py = TracksParams()
+    py = AB
     for name in ("timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_mps"):
         assert getattr(c, name) == pytest.approx(getattr(py, name), rel=1e-7)
 
@@ -405,7 +408,7 @@ def test_defaults_agree() -> None:
     ],
 )
 def test_wrapper_names_the_parameter(kwargs: dict, name: str) -> None:
-    tr = Tracks()
+    tr = Tracks(AB)
     args = {"id": 1, "position_m": [0, 0, 0], "radius_m": 0.1, "t_s": 0.0} | kwargs
     with pytest.raises(ValueError, match=rf"\b{name}\b"):
         tr.update(**args)
@@ -417,7 +420,7 @@ def test_wrapper_names_the_parameter(kwargs: dict, name: str) -> None:
 
 
 def test_check_detects_corruption() -> None:
-    tr = Tracks()
+    tr = Tracks(AB)
     tr.update(1, [0, 0, 0], 0.1, 0.0)
     tr.update(2, [1, 0, 0], 0.1, 0.0)
     assert tr.is_consistent()

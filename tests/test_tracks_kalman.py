@@ -145,7 +145,7 @@ def test_a_bounce_is_caught_within_two_frames(frac):
     error is below 0.1 m/s from the second frame on. The alpha-beta filter (gains 0.7 /
     0.35) is still above 0.1 m/s two frames after every one of these bounces."""
     kf = bounce_errors(KF, frac)
-    ab = bounce_errors(TracksParams(timeout_s=10.0), frac)
+    ab = bounce_errors(TracksParams(filter="alpha-beta", timeout_s=10.0), frac)
     assert max(kf[3:8]) < 1e-3  # settled before the bounce
     assert max(kf[10:]) < 0.1
     assert ab[10] > 0.1
@@ -203,7 +203,7 @@ def test_kalman_defaults_agree():
     py = TracksParams()
     for name in ("accel_std_mps2", "meas_std_m", "gate_nis"):
         assert getattr(c, name) == pytest.approx(getattr(py, name), rel=1e-7)
-    assert c.filter == 0 and py.filter == "alpha-beta"
+    assert c.filter == 1 and py.filter == "kalman"  # SY_TRACK_FILTER_KALMAN
 
 
 def test_bad_detection_leaves_a_kalman_table_unchanged():

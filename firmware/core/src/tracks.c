@@ -56,7 +56,7 @@ sy_tracks_params_t sy_tracks_params_default(void)
     p.gain_vel = 0.35f;
     p.min_dt_s = 1.0e-3f;
     p.max_speed_mps = 10.0f;
-    p.filter = SY_TRACK_FILTER_ALPHA_BETA;
+    p.filter = SY_TRACK_FILTER_KALMAN;
     p.accel_std_mps2 = 0.25f;
     p.meas_std_m = 0.02f;
     p.gate_nis = 11.34f;

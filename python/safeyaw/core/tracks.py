@@ -101,7 +101,7 @@ class TracksParams:
     gain_vel: float = 0.35
     min_dt_s: float = 1.0e-3
     max_speed_mps: float = 10.0
-    filter: str = "alpha-beta"
+    filter: str = "kalman"
     accel_std_mps2: float = 0.25
     meas_std_m: float = 0.02
     gate_nis: float = 11.34

@@ -540,7 +540,7 @@ class TracksConfig(_Section):
     """
 
     timeout_s: float = 3.0
-    filter: str = "alpha-beta"
+    filter: str = "kalman"
     accel_std_mps2: float = 0.25
     meas_std_m: float = 0.02
     gate_nis: float = 11.34
