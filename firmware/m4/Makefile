@@ -9,6 +9,7 @@
 CORE    := ../core
 BUILD   := build
 ELF     := $(BUILD)/safeyaw_m4.elf
+include ../flags.mk
 STACK_ELF := $(BUILD)/stack_check.elf
 
 CROSS   ?= arm-none-eabi-
@@ -39,28 +40,39 @@ HEADERS  := $(sort $(wildcard $(CORE)/include/safeyaw/*.h))
 
 vpath %.c $(sort $(dir $(M4_SRC)))
 
-.PHONY: all elf size stack clean
+.PHONY: all elf elf-fw size stack clean
 
 all: size stack
 
 elf: $(ELF)
 
-$(BUILD)/core/%.o: $(CORE)/src/%.c
+# The same bench ELF compiled the firmware's way (GNU C11, ../flags.mk) with the core's
+# FP flags, and without them (the negative control of tests/test_m4_firmware_flags.py:
+# what the app built before the flags were added).
+FW_CFLAGS  := $(FW_FLAGS) $(SY_FIRMWARE_LANG) $(SY_CORE_FP_FLAGS) -I$(CORE)/include
+FWC_CFLAGS := $(FW_FLAGS) $(SY_FIRMWARE_LANG) -I$(CORE)/include
+FW_ELF  := $(BUILD)/fw/safeyaw_m4.elf
+FWC_ELF := $(BUILD)/fw-contract/safeyaw_m4.elf
+elf-fw: $(FW_ELF) $(FWC_ELF)
+
+$(BUILD)/fw/core/%.o: $(CORE)/src/%.c $(HEADERS) ../flags.mk
 	@mkdir -p $(@D)
-	$(CC) $(CFLAGS) -c $< -o $@
-
-$(BUILD)/m4/%.o: %.c
+	$(CC) $(FW_CFLAGS) -c $< -o $@
+$(BUILD)/fw/m4/%.o: %.c $(HEADERS) ../flags.mk
 	@mkdir -p $(@D)
-	$(CC) $(CFLAGS) -c $< -o $@
-
-$(ELF): $(CORE_OBJ) $(M4_OBJ) stm32f405.ld
-	$(CC) $(LDFLAGS) -Wl,--gc-sections -Wl,-Map=$(BUILD)/safeyaw_m4.map -o $@ \
-	    $(CORE_OBJ) $(M4_OBJ) $(LDLIBS)
-
-# Same objects without --gc-sections: every public entry point and all the
-# library code it calls, for the stack analysis of library functions.
-$(STACK_ELF): $(CORE_OBJ) $(M4_OBJ) stm32f405.ld
-	$(CC) $(LDFLAGS) -o $@ $(CORE_OBJ) $(M4_OBJ) $(LDLIBS)
+	$(CC) $(FW_CFLAGS) -c $< -o $@
+$(BUILD)/fw-contract/core/%.o: $(CORE)/src/%.c $(HEADERS) ../flags.mk
+	@mkdir -p $(@D)
+	$(CC) $(FWC_CFLAGS) -c $< -o $@
+$(BUILD)/fw-contract/m4/%.o: %.c $(HEADERS) ../flags.mk
+	@mkdir -p $(@D)
+	$(CC) $(FWC_CFLAGS) -c $< -o $@
+fw_objs = $(patsubst $(CORE)/src/%.c,$(BUILD)/$(1)/core/%.o,$(CORE_SRC)) \
+          $(patsubst %.c,$(BUILD)/$(1)/m4/%.o,$(notdir $(M4_SRC)))
+$(FW_ELF): $(call fw_objs,fw) stm32f405.ld
+	$(CC) $(LDFLAGS) -Wl,--gc-sections -o $@ $(filter %.o,$^) $(LDLIBS)
+$(FWC_ELF): $(call fw_objs,fw-contract) stm32f405.ld
+	$(CC) $(LDFLAGS) -Wl,--gc-sections -o $@ $(filter %.o,$^) $(LDLIBS)
 
 size: $(ELF)
 	@echo "== memory use of $(ELF) (STM32F405: flash 1 MB, SRAM 128 KB, CCM 64 KB)"
