@@ -19,7 +19,7 @@ CTEST_DIR   := tests/c/build
 CTEST_SRC   := $(wildcard tests/c/test_*.c)
 CTEST_BIN   := $(patsubst tests/c/%.c,$(CTEST_DIR)/%,$(CTEST_SRC))
 
-.PHONY: all venv inplace test pytest ctest m4 lint format demo bench fuzz clean
+.PHONY: all venv inplace test toolchains pytest ctest m4 lint format demo bench fuzz clean
 
 all: test
 
@@ -39,8 +39,13 @@ DEV_PY ?= $(PY)
 inplace:
 	$(DEV_PY) bindings/build_core.py --inplace
 
-# Everything CI checks: linters, C unit tests, the Cortex-M4 cross build, pytest.
-test: lint ctest m4 pytest
+# Everything CI checks: the toolchains (installed with apt as root, else a one-line
+# hint), linters, C unit tests, the Cortex-M4 cross build, pytest.
+test: toolchains
+	$(MAKE) lint ctest m4 pytest
+
+toolchains:
+	@bash .ci/toolchains
 
 pytest: $(STAMP)
 	$(PY) -m pytest
