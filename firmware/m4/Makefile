@@ -46,6 +46,23 @@ all: size stack
 
 elf: $(ELF)
 
+$(BUILD)/core/%.o: $(CORE)/src/%.c
+	@mkdir -p $(@D)
+	$(CC) $(CFLAGS) -c $< -o $@
+
+$(BUILD)/m4/%.o: %.c
+	@mkdir -p $(@D)
+	$(CC) $(CFLAGS) -c $< -o $@
+
+$(ELF): $(CORE_OBJ) $(M4_OBJ) stm32f405.ld
+	$(CC) $(LDFLAGS) -Wl,--gc-sections -Wl,-Map=$(BUILD)/safeyaw_m4.map -o $@ \
+	    $(CORE_OBJ) $(M4_OBJ) $(LDLIBS)
+
+# Same objects without --gc-sections: every public entry point and all the
+# library code it calls, for the stack analysis of library functions.
+$(STACK_ELF): $(CORE_OBJ) $(M4_OBJ) stm32f405.ld
+	$(CC) $(LDFLAGS) -o $@ $(CORE_OBJ) $(M4_OBJ) $(LDLIBS)
+
 # The same bench ELF compiled the firmware's way (GNU C11, ../flags.mk) with the core's
 # FP flags, and without them (the negative control of tests/test_m4_firmware_flags.py:
 # what the app built before the flags were added).

@@ -201,3 +201,54 @@ void bench_fdiv(void)
 {
     bench_scalar_out = bench_scalar_in.y / bench_scalar_in.x;
 }
+
+/* Tracks (see bench_tracks_in_t). */
+bench_tracks_in_t bench_tracks_in;
+int32_t bench_tracks_status;
+static sy_tracks_t bench_tracks;
+static sy_obstacle_set_t bench_tracks_set;
+static sy_detection_t bench_tracks_next;
+
+static sy_detection_t bench_tracks_detection(int id, const float p[3], const float v[3], float dt_s,
+                                             float t_s)
+{
+    sy_detection_t d;
+    d.id = id;
+    for (int k = 0; k < 3; ++k) {
+        d.position_m[k] = p[k] + v[k] * dt_s;
+        d.velocity_mps[k] = 0.0f;
+    }
+    d.has_velocity = 0;
+    d.radius_m = 0.1f;
+    d.t_s = t_s;
+    return d;
+}
+
+void bench_tracks_setup(void)
+{
+    const bench_tracks_in_t *in = &bench_tracks_in;
+    const float zero[3] = {0.0f, 0.0f, 0.0f};
+    sy_tracks_params_t p = sy_tracks_params_default();
+    p.filter = in->filter;
+    bench_tracks_status = (int32_t)sy_tracks_init(&bench_tracks, &p);
+    for (int i = 0; i < in->count && bench_tracks_status >= 0; ++i) {
+        sy_detection_t d =
+            bench_tracks_detection(i, in->position_m[i], in->velocity_mps[i], -0.125f, 0.875f);
+        bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &d, 0.875f);
+        d = bench_tracks_detection(i, in->position_m[i], zero, 0.0f, 1.0f);
+        if (bench_tracks_status >= 0) {
+            bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &d, 1.0f);
+        }
+    }
+    bench_tracks_next = bench_tracks_detection(in->count - 1, in->next_m, zero, 0.0f, 1.125f);
+}
+
+void bench_tracks_update(void)
+{
+    bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &bench_tracks_next, 1.125f);
+}
+
+void bench_tracks_predict(void)
+{
+    bench_tracks_status = (int32_t)sy_tracks_predict(&bench_tracks, 1.2f, &bench_tracks_set);
+}

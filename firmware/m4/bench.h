@@ -14,6 +14,7 @@
 #include "safeyaw/controller.h"
 #include "safeyaw/perception.h"
 #include "safeyaw/qp.h"
+#include "safeyaw/tracks.h"
 
 #define BENCH_ABI_MAGIC   0x53594231u /* "SYB1" */
 #define BENCH_ABI_VERSION 3u
@@ -114,5 +115,19 @@ void bench_atan2f(void);
 void bench_sinf(void);
 void bench_sqrtf(void);
 void bench_fdiv(void);
+
+/* Flat input of the tracks benchmark: a table of count tracks with the default
+ * parameters but the filter, each built from two detections 1/8 s apart (t = 0.875 s,
+ * 1 s) so it has a velocity; then one position-only detection of the last track at
+ * t = 1.125 s (bench_tracks_update: the slot search through the whole table, the
+ * expiry pass and the filter) or a prediction of every track to t = 1.2 s
+ * (bench_tracks_predict). */
+typedef struct {
+    int32_t count;                         /* tracks, [1, SY_MAX_OBSTACLES] */
+    int32_t filter;                        /* sy_track_filter_t */
+    float position_m[SY_MAX_OBSTACLES][3]; /* each track's position at t = 1 s */
+    float velocity_mps[SY_MAX_OBSTACLES][3];
+    float next_m[3]; /* the last track's detection at t = 1.125 s */
+} bench_tracks_in_t;
 
 #endif /* SAFEYAW_M4_BENCH_H */
