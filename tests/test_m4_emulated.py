@@ -330,3 +330,43 @@ def test_counted_runs_compute_what_plain_runs_compute(bench):
         for inc in (9.0, 3.0):
             case = random_case(rng, n, inc)
             assert bench.run(case, count=True, flash=True)[0] == bench.run(case, count=False)[0]
+
+
+def test_tracks_bench_predicts_what_the_host_predicts(elf):
+    """The tracks bench's table (N = 20, Kalman) predicted on the emulated M4: the same
+    sy_obstacle_set_t bytes as the host core given the same detections; the update
+    succeeds; and the table rows run (cycles grow with N for the prediction)."""
+    from safeyaw.bench.m4 import M4Emulator
+    from safeyaw.bench.tracks import M4Tracks, run_tracks
+    from safeyaw.core import ffi, lib
+
+    emu = M4Emulator(elf)
+    bench = M4Tracks(emu)
+    n = 20
+    status, _ = bench.run(n, "kalman", "predict", np.random.default_rng(5), count=False)
+    assert status == 0
+    m4_set = emu.read("bench_tracks_set", ffi.sizeof("sy_obstacle_set_t"))
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(-3.0, 3.0, (n, 3)).astype(np.float32)
+    vel = rng.uniform(-0.7, 0.7, (n, 3)).astype(np.float32)
+    params = ffi.new("sy_tracks_params_t *", lib.sy_tracks_params_default())
+    params.filter = 1
+    params.timeout_s = 10.0
+    tracks = ffi.new("sy_tracks_t *")
+    assert lib.sy_tracks_init(tracks, params) == 0
+    for dt, t in ((-0.125, 0.875), (0.0, 1.0)):
+        for i in range(n):
+            d = ffi.new("sy_detection_t *")
+            d.id = i
+            d.position_m = [float(np.float32(pos[i, k] + vel[i, k] * np.float32(dt)))
+                            for k in range(3)]  # fmt: skip
+            d.radius_m = 0.1
+            d.t_s = t
+            assert lib.sy_tracks_update(tracks, d, t) == 0
+    out = ffi.new("sy_obstacle_set_t *")
+    assert lib.sy_tracks_predict(tracks, 1.2, out) == 0
+    assert bytes(ffi.buffer(out)) == m4_set
+    status, _ = bench.run(n, "kalman", "update", np.random.default_rng(5), count=False)
+    assert status == 0
+    rows = {(r.filter, r.entry, r.n): r for r in run_tracks(bench, cases=1)}
+    assert rows["kalman", "predict", 32].cycles_max > rows["kalman", "predict", 2].cycles_max

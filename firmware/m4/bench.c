@@ -229,15 +229,17 @@ void bench_tracks_setup(void)
     const bench_tracks_in_t *in = &bench_tracks_in;
     const float zero[3] = {0.0f, 0.0f, 0.0f};
     sy_tracks_params_t p = sy_tracks_params_default();
+    p.timeout_s = 10.0f; /* no track expires during the bench */
     p.filter = in->filter;
     bench_tracks_status = (int32_t)sy_tracks_init(&bench_tracks, &p);
-    for (int i = 0; i < in->count && bench_tracks_status >= 0; ++i) {
-        sy_detection_t d =
-            bench_tracks_detection(i, in->position_m[i], in->velocity_mps[i], -0.125f, 0.875f);
-        bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &d, 0.875f);
-        d = bench_tracks_detection(i, in->position_m[i], zero, 0.0f, 1.0f);
-        if (bench_tracks_status >= 0) {
-            bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &d, 1.0f);
+    /* every track at t = 0.875 s, then every track at 1 s (update times never go back) */
+    for (int pass = 0; pass < 2; ++pass) {
+        for (int i = 0; i < in->count && bench_tracks_status >= 0; ++i) {
+            const float dt_s = pass == 0 ? -0.125f : 0.0f;
+            const float t_s = pass == 0 ? 0.875f : 1.0f;
+            sy_detection_t d =
+                bench_tracks_detection(i, in->position_m[i], in->velocity_mps[i], dt_s, t_s);
+            bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &d, t_s);
         }
     }
     bench_tracks_next = bench_tracks_detection(in->count - 1, in->next_m, zero, 0.0f, 1.125f);

@@ -373,20 +373,23 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
     if (!sy_tracks_time_ok(t_s) || sy_tracks_check_params(&tracks->params) != SY_OK) {
         return SY_ERR_RANGE;
     }
-    /* cheap corruption guard (sy_tracks_check is the full one): finite estimates */
+    /* cheap corruption guard (sy_tracks_check is the full one): finite estimates. x * 0
+     * is 0 for every finite x and NaN for inf and NaN, so one test covers the seven values
+     * the prediction reads (no fast-math: the products are not folded away) */
     for (i = 0; i < SY_MAX_OBSTACLES; ++i) {
         const sy_track_t *tr = &tracks->track[i];
-        if (tr->valid &&
-            (!sy_tracks_finite3(tr->position_m) || !sy_tracks_finite3(tr->velocity_mps) ||
-             !sy_tracks_finite3(tr->accel_mps2) || !isfinite(tr->radius_m) ||
-             !sy_tracks_time_ok(tr->last_seen_s))) {
-            return SY_ERR_RANGE;
+        if (tr->valid) {
+            const float *p = tr->position_m, *v = tr->velocity_mps;
+            const float z = tr->radius_m * 0.0f + p[0] * 0.0f + p[1] * 0.0f + p[2] * 0.0f +
+                            v[0] * 0.0f + v[1] * 0.0f + v[2] * 0.0f;
+            if (z != 0.0f || !sy_tracks_time_ok(tr->last_seen_s)) {
+                return SY_ERR_RANGE;
+            }
         }
     }
     for (i = 0; i < SY_MAX_OBSTACLES; ++i) {
         const sy_track_t *tr = &tracks->track[i];
         float tau;
-        int k;
         if (!tr->valid) {
             continue;
         }
@@ -399,10 +402,20 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
             st = SY_CLAMPED;
         }
         out->id[n] = tr->id;
-        for (k = 0; k < 3; ++k) {
-            out->position_m[n][k] = tr->position_m[k] + tr->velocity_mps[k] * tau;
-            out->velocity_mps[n][k] = tr->velocity_mps[k];
-            out->accel_mps2[n][k] = tr->accel_mps2[k];
+        {
+            /* written out: -Os keeps a 3-trip loop rolled, its overhead was a fifth of
+             * the prediction. No acceleration is estimated in this version: 0. */
+            const float *p = tr->position_m, *v = tr->velocity_mps;
+            float *op = out->position_m[n], *ov = out->velocity_mps[n], *oa = out->accel_mps2[n];
+            op[0] = p[0] + v[0] * tau;
+            op[1] = p[1] + v[1] * tau;
+            op[2] = p[2] + v[2] * tau;
+            ov[0] = v[0];
+            ov[1] = v[1];
+            ov[2] = v[2];
+            oa[0] = 0.0f;
+            oa[1] = 0.0f;
+            oa[2] = 0.0f;
         }
         out->radius_m[n] = tr->radius_m;
         out->tau_s[n] = tau;

@@ -100,6 +100,16 @@ def main_m4(args: argparse.Namespace) -> int:
             )
             print()
             print(format_controller_table(ctl_rows, args.controller_cases))
+    if not args.no_tracks:
+        from safeyaw.bench.tracks import M4Tracks, format_tracks_table, run_tracks
+
+        try:
+            tracks = M4Tracks(bench.emu)
+        except RuntimeError as exc:
+            print(f"\n(tracks table skipped: {exc})")
+        else:
+            print()
+            print(format_tracks_table(run_tracks(tracks, seed=args.seed)))
     if args.profile:
         import numpy as np
 
@@ -190,6 +200,7 @@ def _m4_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-qp", action="store_true", help="skip the QP solver table")
     p.add_argument("--qp-problems", type=int, default=20, help="QP problems per N (default 20)")
     p.add_argument("--no-controller", action="store_true", help="skip the controller table")
+    p.add_argument("--no-tracks", action="store_true", help="skip the obstacle-tracks table")
     p.add_argument(
         "--controller-cases",
         type=int,

@@ -52,7 +52,8 @@
  *  The speed cap and the position clamp are those of the alpha-beta filter.
  *
  * Acceleration: this version estimates none (constant-velocity model, as the
- * paper's obstacles); accel_mps2 is 0 and is passed to the controller as such.
+ * paper's obstacles); accel_mps2 is 0 in the tracks and the prediction reports
+ * 0, which the controller takes as such.
  *
  * Prediction at time t (sy_tracks_predict): tau = t - last_seen,
  * position x + v tau, velocity v (constant velocity while unseen). Tracks with
