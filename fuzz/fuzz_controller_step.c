@@ -131,7 +131,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         }
         in.obstacles.radius_m[k] = fabsf(fz_float(&f, 0.3f));
         in.obstacles.tau_s[k] = fabsf(fz_float(&f, 3.0f));
+        in.obstacles.position_var_m2[k] = (k % 3 == 0) ? fz_float(&f, 0.1f) : 0.0f;
     }
+    params.cbf_sigma_k = (fz_u8(&f) & 1) ? fz_float(&f, 3.0f) : 0.0f;
     for (int m = fz_u8(&f) % 25; m > 0; m--) {
         fz_mutate(&f, &params, &state, &in);
     }

@@ -693,3 +693,51 @@ def test_closed_loop_vehicle_yaw_follows_the_method(method, expected):
     assert abs(math.remainder(out.psi_d_rad - expected, 2 * math.pi)) < 1e-3
     yaw = yaw_from_quat(state[QUAT])
     assert abs(math.remainder(yaw - expected, 2 * math.pi)) < math.radians(1.0)
+
+
+def test_uncertainty_margin_matches_reference_and_widens_the_barrier():
+    """Ours, not the paper's: with cbf_sigma_k = 2 every obstacle's barrier radius grows
+    by min(2 sigma_k, 0.3 m), sigma_k = sqrt(position_var_m2). 600 random steps with random
+    variances (a third zero, some past the bound) through the C core and the reference:
+    every output within the baselines' tolerance. And the margin does what it says: one
+    obstacle, its barrier B = |r_c - r| - R shrinks by exactly the margin (min_barrier_m)."""
+    rng = np.random.default_rng(20261222)
+    for i in range(600):
+        vehicle, setpoint, obstacles, state = random_case(rng)
+        n = obstacles.count
+        var = f32(rng.uniform(0.0, 0.05, n) * (rng.random(n) > 0.3))
+        obstacles = replace(obstacles, position_var_m2=var)
+        params = ControllerParams(yaw_method=YawMethod(1 + i % 3), cbf_sigma_k=2.0)
+        r = ref.controller_step(vehicle, setpoint, obstacles, 0.5, state, params)
+        c = core.controller_step(vehicle, setpoint, obstacles, 0.5, state, params)
+        assert c.status == r.status and c.diag.qp_status == r.diag.qp_status, i
+        assert abs(c.psi_d_rad - r.psi_d_rad) <= TOL, i
+        tol = TOL if r.diag.qp_status != Status.QP_INFEASIBLE else TOL_INFEASIBLE
+        for name, e in errors(c, r, vehicle, params).items():
+            assert e <= tol, (i, name, e)
+    vehicle, setpoint, obstacles, state = random_case(np.random.default_rng(3), n_max=1)
+    while obstacles.count != 1:
+        vehicle, setpoint, obstacles, state = random_case(rng, n_max=1)
+    for var, margin in ((0.0, 0.0), (0.01, 0.2), (0.09, 0.3)):  # 2 sigma: 0, 0.2, 0.6 -> 0.3
+        obs = replace(obstacles, position_var_m2=f32([var]))
+        base = ref.controller_step(vehicle, setpoint, obstacles, 0.5, state, ControllerParams())
+        for backend in (ref, core):
+            out = backend.controller_step(
+                vehicle, setpoint, obs, 0.5, state, ControllerParams(cbf_sigma_k=2.0)
+            )
+            assert out.diag.min_barrier_m == pytest.approx(
+                base.diag.min_barrier_m - margin, abs=1e-5
+            )
+
+
+def test_uncertainty_params_and_inputs_are_checked():
+    with pytest.raises(ValueError, match="cbf_sigma_k"):
+        ControllerParams(cbf_sigma_k=-1.0)
+    with pytest.raises(ValueError, match="cbf_sigma_max_m"):
+        ControllerParams(cbf_sigma_max_m=20.0)
+    rng = np.random.default_rng(1)
+    obstacles = random_case(rng, n_max=3)[2]
+    while obstacles.count == 0:
+        obstacles = random_case(rng, n_max=3)[2]
+    with pytest.raises(ValueError, match="position_var_m2"):
+        replace(obstacles, position_var_m2=-np.ones(obstacles.count))

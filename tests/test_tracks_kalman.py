@@ -215,3 +215,30 @@ def test_bad_detection_leaves_a_kalman_table_unchanged():
         tr.update(3, [0.1, 0, 1], 0.1, 0.7)  # older than the last sighting
     assert tr.snapshot() == before
     assert tr.is_consistent()
+
+
+def test_predicted_variance_follows_the_reference():
+    """sy_tracks_predict's position_var_m2 at tau after the last sighting equals the
+    reference's (F(tau) P F(tau)^T + Q(tau))[0, 0] (the axes share P; 3e-3 relative, the
+    covariance's float32 bound) for tau from 0 to 2 s, on a sequence with a restart; with
+    the alpha-beta filter it is 0."""
+    rng = np.random.default_rng(4)
+    seq = random_walk(rng, 40, bounce_every=9)
+    tr = Tracks(KF)
+    ref = KalmanTrack(REF)
+    t0, z0 = seq[0]
+    tr.update(5, z0, 0.1, t0)
+    ref.start(f32(z0), float(F32(t0)))
+    for t, z in seq[1:]:
+        tr.update(5, z, 0.1, t)
+        ref.update(f32(z), float(F32(t)))
+    for tau in (0.0, 0.05, 0.125, 0.5, 2.0):
+        t = float(F32(ref.t_s + tau))
+        got = tr.predict(t).position_var_m2[0]
+        want = ref.predict_variance(t)
+        assert np.allclose(want, want[0])  # the axes share one covariance
+        assert got == pytest.approx(want[0], rel=3e-3), tau
+    ab = Tracks(TracksParams(filter="alpha-beta", timeout_s=10.0))
+    ab.update(1, [0.0, 0.0, 1.0], 0.1, 1.0)
+    ab.update(1, [0.1, 0.0, 1.0], 0.1, 1.125)
+    assert ab.predict(1.5).position_var_m2[0] == 0.0

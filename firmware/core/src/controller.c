@@ -77,6 +77,8 @@ sy_controller_params_t sy_controller_params_default(void)
     p.cbf_omega_n_rad_s = cbf.omega_n_rad_s;       /* [rad/s] safety.h, chosen there */
     p.safety_factor = 1.5f;                        /* [-] paper Sec. IV */
     p.uav_radius_m = 0.0685f; /* [m] arm 0.046 + 45 mm prop / 2, as sim/crazyflie.py */
+    p.cbf_sigma_k = 0.0f;     /* [-] off: the paper's CBF */
+    p.cbf_sigma_max_m = 0.3f; /* [m] about R of the study's obstacles (1.5 (0.1 + 0.0685)) */
     for (i = 0; i < 3; i++) {
         p.mu_min_m_s2[i] = -3.0f; /* [m/s^2] chosen here (controller.h) */
         p.mu_max_m_s2[i] = 3.0f;  /* [m/s^2] chosen here */
@@ -153,6 +155,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
     int i;
 
     if (!(sy_nan_unless_finite(p->safety_factor) + sy_nan_unless_finite(p->uav_radius_m) +
+              sy_nan_unless_finite(p->cbf_sigma_k) + sy_nan_unless_finite(p->cbf_sigma_max_m) +
               sy_nan_unless_finite(p->fixed_yaw_rad) +
               sy_nan_unless_finite(p->look_ahead_min_speed_m_s) + sy_ctrl_nan3(p->mu_min_m_s2) +
               sy_ctrl_nan3(p->mu_max_m_s2) ==
@@ -165,6 +168,8 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
     }
     if (!(p->safety_factor >= 1.0f && p->safety_factor <= 100.0f) ||
         !(p->uav_radius_m >= 0.0f && p->uav_radius_m <= 10.0f) ||
+        !(p->cbf_sigma_k >= 0.0f && p->cbf_sigma_k <= 10.0f) ||
+        !(p->cbf_sigma_max_m >= 0.0f && p->cbf_sigma_max_m <= 10.0f) ||
         !(fabsf(p->fixed_yaw_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f)) {
         return SY_ERR_RANGE;
@@ -221,12 +226,13 @@ SY_ALWAYS_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set
 {
     if (!(sy_ctrl_nan3(set->position_m[k]) + sy_ctrl_nan3(set->velocity_mps[k]) +
               sy_ctrl_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
-              (set->tau_s[k] - set->tau_s[k]) ==
+              (set->tau_s[k] - set->tau_s[k]) +
+              (set->position_var_m2[k] - set->position_var_m2[k]) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(set->radius_m[k] >= 0.0f && set->radius_m[k] <= SY_DISTANCE_MAX_M) ||
-        !(set->tau_s[k] >= 0.0f)) {
+        !(set->tau_s[k] >= 0.0f) || !(set->position_var_m2[k] >= 0.0f)) {
         return SY_ERR_RANGE;
     }
     return SY_OK;
@@ -284,6 +290,11 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
             return s;
         }
         cbf.radius_m = p->safety_factor * (set->radius_m[k] + p->uav_radius_m);
+        if (p->cbf_sigma_k > 0.0f && set->position_var_m2[k] > 0.0f) {
+            /* ours: the track's uncertainty widens its barrier, bounded */
+            const float margin = p->cbf_sigma_k * sqrtf(set->position_var_m2[k]);
+            cbf.radius_m += margin < p->cbf_sigma_max_m ? margin : p->cbf_sigma_max_m;
+        }
         s = sy_cbf_row_core(&cbf, r, v, set->position_m[k], set->velocity_mps[k],
                             set->accel_mps2[k], &work->rows[k]);
         if (s < 0) {

@@ -364,6 +364,7 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
 {
     sy_status_t st = SY_OK;
     int i, n = 0;
+    float quarter_a2, timeout_s;
     if (tracks == NULL || out == NULL) {
         return SY_ERR_NULL;
     }
@@ -373,16 +374,21 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
     if (!sy_tracks_time_ok(t_s) || sy_tracks_check_params(&tracks->params) != SY_OK) {
         return SY_ERR_RANGE;
     }
-    /* cheap corruption guard (sy_tracks_check is the full one): finite estimates. x * 0
-     * is 0 for every finite x and NaN for inf and NaN, so one test covers the seven values
-     * the prediction reads (no fast-math: the products are not folded away) */
+    timeout_s = tracks->params.timeout_s;
+    quarter_a2 = tracks->params.filter == SY_TRACK_FILTER_KALMAN
+                     ? 0.25f * tracks->params.accel_std_mps2 * tracks->params.accel_std_mps2
+                     : 0.0f;
+    /* cheap corruption guard (sy_tracks_check is the full one): finite estimates. The
+     * sum of the seven values the prediction reads is finite iff each is (a consistent
+     * table bounds them by 1e3, so the sum cannot overflow; an inf or NaN makes it inf or
+     * NaN, and so does an overflow of corrupt huge values), and z - z is 0 iff z is
+     * finite (no fast-math: the expression is not folded away) */
     for (i = 0; i < SY_MAX_OBSTACLES; ++i) {
         const sy_track_t *tr = &tracks->track[i];
         if (tr->valid) {
             const float *p = tr->position_m, *v = tr->velocity_mps;
-            const float z = tr->radius_m * 0.0f + p[0] * 0.0f + p[1] * 0.0f + p[2] * 0.0f +
-                            v[0] * 0.0f + v[1] * 0.0f + v[2] * 0.0f;
-            if (z != 0.0f || !sy_tracks_time_ok(tr->last_seen_s)) {
+            const float z = tr->radius_m + p[0] + p[1] + p[2] + v[0] + v[1] + v[2];
+            if (z - z != 0.0f || !sy_tracks_time_ok(tr->last_seen_s)) {
                 return SY_ERR_RANGE;
             }
         }
@@ -394,31 +400,44 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
             continue;
         }
         tau = t_s - tr->last_seen_s;
-        if (tau > tracks->params.timeout_s) {
+        if (tau > timeout_s) {
             continue;
         }
         if (tau < 0.0f) {
             tau = 0.0f;
             st = SY_CLAMPED;
         }
-        out->id[n] = tr->id;
         {
-            /* written out: -Os keeps a 3-trip loop rolled, its overhead was a fifth of
-             * the prediction. No acceleration is estimated in this version: 0. */
-            const float *p = tr->position_m, *v = tr->velocity_mps;
+            /* Every input loaded before the first store (out may alias tracks as far as
+             * the compiler knows, so later loads would be repeated), and written out:
+             * -Os keeps a 3-trip loop rolled, its overhead was a fifth of the prediction.
+             * No acceleration is estimated in this version: 0. The axes share the
+             * covariance; an alpha-beta table keeps it at 0 and has quarter_a2 = 0, so
+             * its variance is 0. The floor keeps rounding's tiny negatives out and lets a
+             * NaN (a corrupt covariance) through, for the controller's input check. */
+            const float p0 = tr->position_m[0], p1 = tr->position_m[1], p2 = tr->position_m[2];
+            const float v0 = tr->velocity_mps[0], v1 = tr->velocity_mps[1],
+                        v2 = tr->velocity_mps[2];
+            const float var =
+                tr->var_pos_m2[0] + tau * (2.0f * tr->cov_pos_vel_m2_s[0] +
+                                           tau * (tr->var_vel_m2_s2[0] + quarter_a2 * tau * tau));
+            const float radius = tr->radius_m;
+            const int id = tr->id;
             float *op = out->position_m[n], *ov = out->velocity_mps[n], *oa = out->accel_mps2[n];
-            op[0] = p[0] + v[0] * tau;
-            op[1] = p[1] + v[1] * tau;
-            op[2] = p[2] + v[2] * tau;
-            ov[0] = v[0];
-            ov[1] = v[1];
-            ov[2] = v[2];
+            op[0] = p0 + v0 * tau;
+            op[1] = p1 + v1 * tau;
+            op[2] = p2 + v2 * tau;
+            ov[0] = v0;
+            ov[1] = v1;
+            ov[2] = v2;
             oa[0] = 0.0f;
             oa[1] = 0.0f;
             oa[2] = 0.0f;
+            out->id[n] = id;
+            out->radius_m[n] = radius;
+            out->tau_s[n] = tau;
+            out->position_var_m2[n] = var < 0.0f ? 0.0f : var;
         }
-        out->radius_m[n] = tr->radius_m;
-        out->tau_s[n] = tau;
         ++n;
     }
     out->count = n;
@@ -483,6 +502,15 @@ int sy_tracks_check(const sy_tracks_t *tracks)
             tr->var_pos_m2[1] < 0.0f || tr->var_pos_m2[2] < 0.0f || tr->var_vel_m2_s2[0] < 0.0f ||
             tr->var_vel_m2_s2[1] < 0.0f || tr->var_vel_m2_s2[2] < 0.0f) {
             return 0;
+        }
+        /* the axes share one covariance (the same R, Q and updates), which the
+         * prediction's variance relies on */
+        for (j = 1; j < 3; ++j) {
+            if (tr->var_pos_m2[j] != tr->var_pos_m2[0] ||
+                tr->cov_pos_vel_m2_s[j] != tr->cov_pos_vel_m2_s[0] ||
+                tr->var_vel_m2_s2[j] != tr->var_vel_m2_s2[0]) {
+                return 0;
+            }
         }
         if (tr->id < 0 || tr->id > SY_TRACK_ID_MAX || !sy_tracks_finite3(tr->position_m) ||
             !sy_tracks_finite3(tr->velocity_mps) || !sy_tracks_finite3(tr->accel_mps2) ||

@@ -68,6 +68,8 @@ def controller_params_to_c(params: ControllerParams) -> object:
     c.cbf_omega_n_rad_s = params.cbf_omega_n_rad_s
     c.safety_factor = params.safety_factor
     c.uav_radius_m = params.uav_radius_m
+    c.cbf_sigma_k = params.cbf_sigma_k
+    c.cbf_sigma_max_m = params.cbf_sigma_max_m
     for i in range(3):
         c.mu_min_m_s2[i] = float(params.mu_min_m_s2[i])
         c.mu_max_m_s2[i] = float(params.mu_max_m_s2[i])
@@ -127,6 +129,7 @@ def _input_to_c(
             o.accel_mps2[k] = obstacles.accel_mps2[k].tolist()  # type: ignore[index]
             o.radius_m[k] = float(obstacles.radius_m[k])
             o.tau_s[k] = float(obstacles.tau_s[k])
+            o.position_var_m2[k] = float(obstacles.position_var_m2[k])  # type: ignore[index]
     return c
 
 

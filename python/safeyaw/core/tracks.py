@@ -27,7 +27,7 @@ parameter before the C core is called.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -199,6 +199,8 @@ class ObstacleSet:
     radius_m : (N,) ndarray, m
     tau_s : (N,) ndarray, s
         Time since last seen, >= 0 (eq. Dissipation).
+    position_var_m2 : (N,) ndarray, m^2
+        Variance of each predicted centre per axis (Kalman filter; 0 with alpha-beta).
     status : Status
         ``OK`` or ``CLAMPED`` (some track was seen after ``t_s``: tau = 0 for it).
     """
@@ -210,6 +212,7 @@ class ObstacleSet:
     radius_m: np.ndarray
     tau_s: np.ndarray
     status: Status
+    position_var_m2: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def count(self) -> int:
@@ -238,6 +241,7 @@ def _set_from_c(out: object, status: Status) -> ObstacleSet:
         radius_m=np.array([out.radius_m[i] for i in range(n)], dtype=float),  # type: ignore[attr-defined]
         tau_s=np.array([out.tau_s[i] for i in range(n)], dtype=float),  # type: ignore[attr-defined]
         status=status,
+        position_var_m2=np.array([out.position_var_m2[i] for i in range(n)], dtype=float),  # type: ignore[attr-defined]
     )
 
 

@@ -187,6 +187,12 @@ class ControllerParams:
         R_k = safety_factor (radius_k + uav_radius_m), in [1, 100]. Default 1.5 (paper).
     uav_radius_m : float, m
         Radius of the sphere enclosing the UAV, in [0, 10]. Default 0.0685 (sim).
+    cbf_sigma_k : float
+        Ours, not the paper's: obstacle k's barrier radius grows by min(k sigma_k,
+        cbf_sigma_max_m), sigma_k = sqrt(position_var_m2[k]) the std of its predicted centre
+        (the tracks' covariance grown over tau_k), in [0, 10]. Default 0: off (the paper).
+    cbf_sigma_max_m : float, m
+        Bound of that margin, in [0, 10]. Default 0.3 (about R of the study's obstacles).
     mu_min_m_s2, mu_max_m_s2 : (3,) array_like, m/s^2
         QP box, mu_min <= mu_max, |.| <= 1e6. Default [-3, -3, -3] / [3, 3, 2]: at the
         corner m |mu - g| is 76 % of 4 x 0.12 N, leaving attitude headroom (controller.h).
@@ -214,6 +220,8 @@ class ControllerParams:
     cbf_omega_n_rad_s: float = 2.0
     safety_factor: float = 1.5
     uav_radius_m: float = 0.0685
+    cbf_sigma_k: float = 0.0
+    cbf_sigma_max_m: float = 0.3
     mu_min_m_s2: np.ndarray = field(default_factory=lambda: _box(-3.0))
     mu_max_m_s2: np.ndarray = field(default_factory=lambda: np.array([3.0, 3.0, 2.0]))
     h_diag: np.ndarray = field(default_factory=lambda: _box(1.0))
@@ -236,6 +244,9 @@ class ControllerParams:
         set_(self, "cbf_omega_n_rad_s", float(self.cbf_omega_n_rad_s))
         set_(self, "safety_factor", _in("safety_factor", self.safety_factor, 1.0, 100.0))
         set_(self, "uav_radius_m", _in("uav_radius_m", self.uav_radius_m, 0.0, 10.0, " m"))
+        set_(self, "cbf_sigma_k", _in("cbf_sigma_k", self.cbf_sigma_k, 0.0, 10.0))
+        set_(self, "cbf_sigma_max_m",
+             _in("cbf_sigma_max_m", self.cbf_sigma_max_m, 0.0, 10.0, " m"))  # fmt: skip
         lo = _vector("mu_min_m_s2", self.mu_min_m_s2)
         hi = _vector("mu_max_m_s2", self.mu_max_m_s2)
         if np.any(np.abs(lo) > MAX_ABS) or np.any(np.abs(hi) > MAX_ABS):
@@ -328,7 +339,8 @@ class Obstacles:
     same fields and is accepted wherever this is.
 
     position_m, velocity_mps, accel_mps2 : (N, 3) m, m/s, m/s^2 (accel defaults to 0);
-    radius_m : (N,) m in [0, 1e3]; tau_s : (N,) s, >= 0. N <= 32.
+    radius_m : (N,) m in [0, 1e3]; tau_s : (N,) s, >= 0; position_var_m2 : (N,) m^2, >= 0,
+    the variance of each predicted centre per axis (defaults to 0). N <= 32.
     """
 
     position_m: np.ndarray
@@ -336,6 +348,7 @@ class Obstacles:
     radius_m: np.ndarray
     tau_s: np.ndarray
     accel_mps2: np.ndarray | None = None
+    position_var_m2: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         pos = np.array(self.position_m, dtype=float)
@@ -347,7 +360,9 @@ class Obstacles:
         if n > MAX_OBSTACLES:
             raise ValueError(f"obstacles: at most {MAX_OBSTACLES}, got {n}")
         acc = np.zeros((n, 3)) if self.accel_mps2 is None else self.accel_mps2
+        var = np.zeros(n) if self.position_var_m2 is None else self.position_var_m2
         arrays = {
+            "position_var_m2": (var, (n,)),
             "position_m": (pos, (n, 3)),
             "velocity_mps": (self.velocity_mps, (n, 3)),
             "accel_mps2": (acc, (n, 3)),
@@ -368,6 +383,8 @@ class Obstacles:
             raise ValueError(f"radius_m must lie in [0, {DISTANCE_MAX_M:g}] m")
         if np.any(self.tau_s < 0):
             raise ValueError("tau_s must be >= 0 s")
+        if np.any(self.position_var_m2 < 0):
+            raise ValueError("position_var_m2 must be >= 0 m^2")
 
     @property
     def count(self) -> int:
@@ -389,6 +406,7 @@ class Obstacles:
                 radius_m=obstacles.radius_m,  # type: ignore[attr-defined]
                 tau_s=obstacles.tau_s,  # type: ignore[attr-defined]
                 accel_mps2=getattr(obstacles, "accel_mps2", None),
+                position_var_m2=getattr(obstacles, "position_var_m2", None),
             )
         except AttributeError as exc:
             raise ValueError(f"obstacles lacks a field of sy_obstacle_set_t: {exc}") from None
@@ -549,6 +567,10 @@ def controller_step(
     theta = np.zeros(n)
     for k in range(n):
         radius = params.safety_factor * (obs.radius_m[k] + params.uav_radius_m)
+        if params.cbf_sigma_k > 0.0 and obs.position_var_m2[k] > 0.0:
+            # ours: the uncertain centre widens the barrier, bounded (docs/tracks.md)
+            sigma = math.sqrt(obs.position_var_m2[k])
+            radius += min(params.cbf_sigma_k * sigma, params.cbf_sigma_max_m)
         cbf = CbfParams(
             radius_m=radius, zeta=params.cbf_zeta, omega_n_rad_s=params.cbf_omega_n_rad_s
         )

@@ -115,6 +115,12 @@ class KalmanTrack:
         self.z_last = z.copy()
         return manoeuvre
 
+    def predict_variance(self, t_s: float) -> np.ndarray:
+        """Variance of the predicted position per axis at ``t_s``: (F P F^T + Q)[0, 0] over
+        tau = t_s - the last sighting (m^2)."""
+        tau = max(0.0, float(t_s) - self.t_s)
+        return np.array([self._propagate(self.P[k], tau)[0, 0] for k in range(3)])
+
     def predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity at ``t_s`` (constant velocity from the last sighting)."""
         tau = max(0.0, float(t_s) - self.t_s)

@@ -273,6 +273,8 @@ def controller_params(
     return replace(
         base,
         safety_factor=scenario.safety.safety_factor,
+        cbf_sigma_k=scenario.safety.uncertainty_k,
+        cbf_sigma_max_m=scenario.safety.uncertainty_max_m,
         uav_radius_m=veh.uav_radius_m,
         perception=replace(base.perception, sensor=sensor),
         yaw_method=ym,

@@ -572,12 +572,26 @@ class SafetyConfig(_Section):
     ----------
     safety_factor : float
         Factor on the contact distance that defines the safe set, in [1, 10]; paper: 1.5.
+    uncertainty_k : float
+        Ours, not the paper's (0: off, the default): each track's barrier radius grows by
+        min(k sigma_k(tau), uncertainty_max_m), sigma_k the std of its predicted centre
+        (the controller's ``cbf_sigma_k``), in [0, 10]. k = 2: the barrier keeps out the
+        centre's 2-sigma disc (95 % of a Gaussian along the line of sight).
+    uncertainty_max_m : float, m
+        Bound of that margin, in [0, 10]. 0.3 m: about the barrier radius R of the study's
+        obstacles, so an old track's barrier at most doubles.
     """
 
     safety_factor: float = 1.5
+    uncertainty_k: float = 0.0
+    uncertainty_max_m: float = 0.3
 
     _SECTION: ClassVar[str] = "safety"
-    _SPEC: ClassVar[dict[str, tuple]] = {"safety_factor": ("num", 1.0, 10.0)}
+    _SPEC: ClassVar[dict[str, tuple]] = {
+        "safety_factor": ("num", 1.0, 10.0),
+        "uncertainty_k": ("num", 0.0, 10.0),
+        "uncertainty_max_m": ("num", 0.0, 10.0),
+    }
 
 
 @dataclass(frozen=True)

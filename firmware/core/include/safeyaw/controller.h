@@ -101,6 +101,11 @@ typedef struct {
     float safety_factor;               /* R_k = safety_factor (radius_k + uav_radius_m), [1,
                                           100] [-] */
     float uav_radius_m;                /* radius of the sphere enclosing the UAV, [0, 10] [m] */
+    float cbf_sigma_k;                 /* ours, not the paper's (0: off): the CBF radius grows by
+                                          min(k sigma_k, cbf_sigma_max_m), sigma_k the std of
+                                          obstacle k's predicted centre
+                                          (sqrt(position_var_m2)), [0, 10] [-] */
+    float cbf_sigma_max_m;             /* bound of that margin, [0, 10] [m] */
     float mu_min_m_s2[3];              /* QP box lower bound, <= mu_max, |.| <= SY_QP_MAX_ABS
                                           [m/s^2] */
     float mu_max_m_s2[3];              /* QP box upper bound [m/s^2] */

@@ -56,7 +56,10 @@
  * 0, which the controller takes as such.
  *
  * Prediction at time t (sy_tracks_predict): tau = t - last_seen,
- * position x + v tau, velocity v (constant velocity while unseen). Tracks with
+ * position x + v tau, velocity v (constant velocity while unseen), and with the
+ * Kalman filter the predicted position variance pp + 2 tau pv + tau^2 vv +
+ * sigma_a^2 tau^4 / 4 of axis x (the axes share one covariance: the same R, Q
+ * and updates; sy_tracks_check tests it), 0 with the alpha-beta filter. Tracks with
  * tau > timeout_s are left out (and freed by the next sy_tracks_update). If
  * t < last_seen (a detection stamped after the controller read its clock),
  * that track is reported at its last sighting with tau = 0 and the status is
@@ -156,6 +159,9 @@ typedef struct {
     float accel_mps2[SY_MAX_OBSTACLES][3];   /* acceleration a_c (0 in this version) [m/s^2] */
     float radius_m[SY_MAX_OBSTACLES];        /* obstacle radius [m] */
     float tau_s[SY_MAX_OBSTACLES]; /* tau_k: time since last seen, >= 0 (eq. Dissipation) [s] */
+    float position_var_m2[SY_MAX_OBSTACLES]; /* variance of the predicted centre per axis
+                                                at tau (Kalman; 0 for alpha-beta tracks),
+                                                >= 0 [m^2] */
 } sy_obstacle_set_t;
 
 /* timeout 1.0 s, gain_pos 0.7, gain_vel 0.35 (about the critically damped
