@@ -202,12 +202,27 @@ def render(
     return len(ticks)
 
 
+#: ``safeyaw animate --help``, for users.
+USER_HELP = """\
+One simulated flight as a GIF (or MP4 with ffmpeg on the PATH), seen from above: the same
+obstacles a study with that seed and flight number meets. Left: the arena, the reference,
+the path flown, the true obstacles with their safe-set circles, where the controller's
+tracks put them, the camera's field of view and the yaw reference. Right: the risk density
+around the UAV that the controller's perception built at that moment (the paper's
+eqs. PolarDensityFunction, Peak and Dissipation), with the same field of view.
+
+A frame every SPEED / FPS seconds of flight time.
+
+Example: safeyaw animate --profile sine --method safety-aware --flight 3 --out flight.gif
+"""
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``safeyaw animate``."""
     p = subparsers.add_parser(
         "animate",
         help="render one flight as a GIF or MP4",
-        description=__doc__,
+        description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--profile", choices=PROFILES, default="infinity", help="mission profile")

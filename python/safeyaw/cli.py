@@ -7,6 +7,14 @@ import argparse
 import importlib
 import sys
 
+#: ``safeyaw --help``, for users.
+USER_HELP = """\
+safeyaw: safety-aware yaw for a Crazyflie 2.1 with one narrow camera. Simulate and study
+the paper's method and its heuristics, benchmark the controller's cycles, and fly it:
+flash the app, stream obstacles to it, log it. Run "safeyaw COMMAND --help" for one
+command.
+"""
+
 # Modules that contribute subcommands, in help order.
 SUBCOMMAND_MODULES = [
     "safeyaw.demo",
@@ -20,7 +28,9 @@ SUBCOMMAND_MODULES = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="safeyaw", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="safeyaw", description=USER_HELP, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).add_parser(sub)

@@ -108,6 +108,23 @@ def paired_counts(
     return table
 
 
+#: ``safeyaw montecarlo --help``, for users.
+USER_HELP = """\
+Fly the paper's Section IV study: every yaw method on the same seeded obstacle sets
+(flight i of every method meets the same obstacles, so the methods compare in pairs),
+in parallel processes; the results do not depend on the number of jobs.
+
+Writes one JSON file per run into --out (montecarlo-<profile>-<method>-s<seed>-n<N>.json)
+with the code version, the whole scenario and its hash, the overrides, every flight's
+outcome and metrics, each method's collision-free and safe rates with 95 % Wilson
+intervals, and where the run's time went; prints the table of rates.
+
+Examples:
+  safeyaw montecarlo --profile infinity --flights 100 --out study
+  safeyaw montecarlo --profile sine --method look-ahead --set camera.all_round=true
+"""
+
+
 # ------------------------------------------------------------------ workers
 
 _CTX: dict[str, Any] = {}
@@ -459,7 +476,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "montecarlo",
         help="Monte Carlo study of the yaw methods (paper Section IV)",
-        description=__doc__,
+        description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--profile", choices=PROFILES, default="infinity", help="mission profile")

@@ -412,12 +412,32 @@ def plot_study(
     return {"files": files, "mcnemar": rows, "notes": notes}
 
 
+#: ``safeyaw plot --help``, for users.
+USER_HELP = """\
+Figures and the paired significance test of a Monte Carlo study. Reads every
+montecarlo-*.json in FOLDER and writes into --out (default FOLDER):
+
+  success_rates.png          collision-free and safe rates per method and profile, 95 %
+                             Wilson intervals, the paper's rates marked (its Fig. 3(c, d))
+  trajectories-PROFILE.png   one example flight from above: safety-aware and the best
+                             heuristic on the same obstacles, with the camera's field of
+                             view at intervals (its Fig. 3(a, b))
+  yaw_barrier-PROFILE.png    the yaw reference and the flown yaw, and the distance to the
+                             nearest safe-set boundary over time (its Fig. 5(b, c))
+  mcnemar.json, mcnemar.txt  the exact McNemar test of safety-aware against the best
+                             heuristic per profile and outcome
+
+The example flights are flown again from the stored scenario and seed, and their outcome
+is checked against the stored one (a mismatch means the code changed since the study).
+"""
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``safeyaw plot``."""
     p = subparsers.add_parser(
         "plot",
         help="figures and McNemar test of a Monte Carlo study",
-        description=__doc__,
+        description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("folder", help="folder with montecarlo-*.json results")

@@ -170,12 +170,22 @@ def _main_all(args: argparse.Namespace) -> int:
     return main_host(args) or status
 
 
+#: ``safeyaw bench --help``, for users.
+USER_HELP = """\
+How long the controller takes. "safeyaw bench m4": cycle estimates of the perception step,
+the safety filter's solver, the whole controller step and the obstacle tracks on an
+emulated Cortex-M4 (the Crazyflie 2.1's STM32F405 at 168 MHz; build the bench with
+"make m4" first). "safeyaw bench host": time per call on this computer, the C core against
+the NumPy reference. "safeyaw bench": both.
+"""
+
+
 def add_parser(subparsers) -> None:
     """Register ``safeyaw bench [m4|host]``."""
     parser = subparsers.add_parser(
         "bench",
         help="cycle budget on an emulated Cortex-M4 and host timings",
-        description=__doc__,
+        description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _m4_options(parser)
@@ -195,7 +205,7 @@ def _m4_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", type=int, default=3, help="random inputs per cell (default 3)")
     p.add_argument("--seed", type=int, default=2026)
     p.add_argument(
-        "--profile", type=int, default=0, metavar="K", help="also print the K costliest functions"
+        "--profile", type=int, default=0, metavar="K", help="print the K costliest core routines"
     )
     p.add_argument("--no-qp", action="store_true", help="skip the QP solver table")
     p.add_argument("--qp-problems", type=int, default=20, help="QP problems per N (default 20)")

@@ -200,6 +200,30 @@ def flight_cause(
     return classify(scenario, scenario.obstacle_set(flight, seed), rec.trace, flight, method)
 
 
+#: ``safeyaw causes --help``, for users.
+USER_HELP = """\
+Why the flights of a study collided. Flies the study's flights, flies each colliding one
+again with its time series recorded, and names the causes of each collision from that
+record (a collision can have several; the first that applies is its primary cause):
+
+  late        the colliding obstacle was first tracked inside the distance needed to
+              brake at the safety filter's largest horizontal acceleration
+  velocity    its track's velocity was off by more than half its speed during the
+              encounter (the column "bounce": it bounced off a wall meanwhile)
+  infeasible  the safety filter's problem was infeasible at some step
+  boxed-in    two or more obstacles were within R + 0.5 m at the contact
+  box         the filtered acceleration sat at its bound
+  saturation  the motors saturated or the thrust was clamped
+  crash       not a collision: the flight hit the floor, flipped or stopped on an error
+
+The encounter is the time before the contact during which that obstacle was within
+R + 0.5 m. Prints one row per method: flights, collisions, and per cause the collisions
+it applies to with, in brackets, those where it is the primary cause.
+
+Example (every obstacle in range seen whatever the yaw):
+  safeyaw causes --profile sine --method fixed --flights 30 --set camera.all_round=true
+"""
+
 _CTX: dict[str, Any] = {}
 
 
@@ -267,7 +291,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "causes",
         help="why the flights of a study collided (late detection, velocity error, ...)",
-        description=__doc__,
+        description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--profile", choices=PROFILES, default="sine", help="mission profile")
