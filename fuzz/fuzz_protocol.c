@@ -25,16 +25,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fuzz_input.h"
 #include "safeyaw/protocol.h"
 #include "safeyaw/status.h"
 #include "safeyaw/tracks.h"
-
-#define FUZZ_CHECK(cond)                                                                           \
-    do {                                                                                           \
-        if (!(cond)) {                                                                             \
-            abort();                                                                               \
-        }                                                                                          \
-    } while (0)
 
 static sy_tracks_t g_tracks;
 static sy_tracks_t g_before;

@@ -26,13 +26,6 @@
 #include "safeyaw/status.h"
 #include "safeyaw/tracks.h"
 
-#define FUZZ_CHECK(cond)                                                                           \
-    do {                                                                                           \
-        if (!(cond)) {                                                                             \
-            abort();                                                                               \
-        }                                                                                          \
-    } while (0)
-
 static sy_tracks_t g_tracks;
 static sy_tracks_t g_before;
 static sy_obstacle_set_t g_set;

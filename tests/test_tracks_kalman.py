@@ -44,6 +44,18 @@ def random_walk(rng: np.random.Generator, n: int, bounce_every: int | None = Non
     return out
 
 
+def feed(tr: Tracks, ref: KalmanTrack, seq):
+    """Start the C track (id 5) and the reference from seq[0], then feed each later
+    detection to both (float32-rounded for the reference too), yielding after each."""
+    t0, z0 = seq[0]
+    tr.update(5, z0, 0.1, t0)
+    ref.start(f32(z0), float(F32(t0)))
+    for t, z in seq[1:]:
+        tr.update(5, z, 0.1, t)
+        ref.update(f32(z), float(F32(t)))
+        yield t
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_c_table_follows_the_reference(seed):
     """120 detections per sequence, some of them manoeuvres: after every update the C
@@ -53,16 +65,9 @@ def test_c_table_follows_the_reference(seed):
     prior vv is up to 2,000 times the posterior, times float32's 1.2e-7); the same
     detections fail the manoeuvre test (measured worst: 1.6e-4, 5.7e-5, 1.3e-4, 6.0e-4
     relative)."""
-    rng = np.random.default_rng(seed)
-    seq = random_walk(rng, 120, bounce_every=17)
     tr = Tracks(KF)
     ref = KalmanTrack(REF)
-    t0, z0 = seq[0]
-    tr.update(5, z0, 0.1, t0)
-    ref.start(f32(z0), float(F32(t0)))
-    for t, z in seq[1:]:
-        tr.update(5, z, 0.1, t)
-        ref.update(f32(z), float(F32(t)))
+    for _ in feed(tr, ref, random_walk(np.random.default_rng(seed), 120, bounce_every=17)):
         c = tr.tracks()[0]
         np.testing.assert_allclose(c.position_m, ref.x[:, 0], atol=2e-4)
         np.testing.assert_allclose(c.velocity_mps, ref.x[:, 1], atol=2e-3, rtol=1e-3)
@@ -222,16 +227,10 @@ def test_predicted_variance_follows_the_reference():
     reference's (F(tau) P F(tau)^T + Q(tau))[0, 0] (the axes share P; 3e-3 relative, the
     covariance's float32 bound) for tau from 0 to 2 s, on a sequence with a restart; with
     the alpha-beta filter it is 0."""
-    rng = np.random.default_rng(4)
-    seq = random_walk(rng, 40, bounce_every=9)
     tr = Tracks(KF)
     ref = KalmanTrack(REF)
-    t0, z0 = seq[0]
-    tr.update(5, z0, 0.1, t0)
-    ref.start(f32(z0), float(F32(t0)))
-    for t, z in seq[1:]:
-        tr.update(5, z, 0.1, t)
-        ref.update(f32(z), float(F32(t)))
+    for _ in feed(tr, ref, random_walk(np.random.default_rng(4), 40, bounce_every=9)):
+        pass
     for tau in (0.0, 0.05, 0.125, 0.5, 2.0):
         t = float(F32(ref.t_s + tau))
         got = tr.predict(t).position_var_m2[0]
