@@ -204,7 +204,7 @@ def test_safety_aware_matches_reference():
             assert c.psi_d_rad == pytest.approx(state.psi_prev_rad, abs=1e-6)
             assert r.psi_d_rad == state.psi_prev_rad
             continue
-        # grid Gamma from the 9 deg Hermite H grid (README: Accuracy)
+        # grid Gamma from the 9 deg Hermite H grid (docs/perception.md: Accuracy)
         assert c.diag.gamma_max == pytest.approx(r.diag.gamma_max, rel=1e-2)
         # the reference perception problem, rebuilt from its own definition
         d = obstacles.position_m - vehicle.r_m

@@ -138,7 +138,8 @@ sy_search_t sy_search_default(void)
     sy_search_t search = {
         .increment_rad = 9.0f * (SY_PI / 180.0f), /* the paper's flight setting */
         .penalty = 0.0f,
-        .h_step_rad = 9.0f * (SY_PI / 180.0f), /* Hermite: psi_d within 0.5 deg (README) */
+        .h_step_rad =
+            9.0f * (SY_PI / 180.0f), /* Hermite: psi_d within 0.5 deg (docs/perception.md) */
         .max_candidates = 4,
     };
     return search;
@@ -758,7 +759,7 @@ static float objective_at(sy_perception_work_t *work, float psi_rad, float *slop
  * is about (L / angle)^4 / 16 of the local H: at most 1.2 % for L = 2 beyond 3 steps and
  * 0.16 % for L = 4 beyond 10 steps, the thresholds used, where H is already small next
  * to its peak. psi_d accuracy is unchanged at the 0.5 deg target, Gamma stays within
- * 3e-5 on the 1 deg test grid (README, Accuracy). */
+ * 3e-5 on the 1 deg test grid (docs/perception.md, Accuracy). */
 #define SY_FAR_STEPS_2 3  /* steps from the bearing beyond which L = 2 midpoints are used */
 #define SY_FAR_STEPS_4 10 /* the same for L = 4 */
 

@@ -6,7 +6,7 @@
  * H(theta), the objective Gamma(psi) (eq. ObjectiveFunction4) and the yaw
  * search (eqs. ObjectiveFunction5, DesiredYaw).
  *
- * Numerics (see README "Perception numerics"):
+ * Numerics (see docs/perception.md, "Perception numerics"):
  *  - H uses atan2 instead of the paper's arctan of a quotient, which is wrong
  *    by pi wherever 2c + b*rho < 0 (obstacle inside the range, large beta).
  *  - H and its analytic slope are sampled once per call on a uniform grid;
