@@ -19,7 +19,8 @@ OBJDUMP := $(CROSS)objdump
 PYTHON  ?= python3
 STACK_LIMIT ?= 512
 
-# The firmware's flags, exactly (DESIGN.md "C conventions", issue 2 section 5) ...
+# The firmware's code-generation flags (crazyflie-firmware's, for the STM32F405;
+# its language mode and the core's FP flags are in ../flags.mk) ...
 FW_FLAGS := -Os -Werror -Wall -Wdouble-promotion -fno-math-errno -ffunction-sections \
             -fdata-sections -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 # ... plus language, extra warnings, debug info and per-function stack data

@@ -344,8 +344,9 @@ static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 
 /* Orthogonalise v_in against q[0..n-1]: v = residual, rc = Q^T v_in; the
  * second pass runs when the first cancelled more than half of the squared
- * norm (the Kahan-Parlett criterion; an earlier conditional test let nearly
- * dependent rows cycle to the iteration limit on the nasty test family). */
+ * norm (the Kahan-Parlett criterion: with a weaker test nearly dependent rows
+ * cycle to the iteration limit, as the nasty family of tests/test_qp_oracles.py
+ * shows). */
 static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *restrict rc)
 {
     /* The residual in registers: this runs for every addition and refactorisation. */

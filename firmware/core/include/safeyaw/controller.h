@@ -147,7 +147,7 @@ typedef struct {
     sy_obstacle_set_t obstacles; /* tracks predicted to t_s (sy_tracks_predict) */
 } sy_controller_input_t;
 
-/* Caller-owned scratch (about 14 kB, mostly the yaw search); nothing in it
+/* Caller-owned scratch (mostly the yaw search; sizeof it); nothing in it
  * survives between steps. The scalars come first (small offsets keep the
  * dispatcher's frame, which sits under the perception chain, minimal). */
 typedef struct {
