@@ -471,6 +471,32 @@ def load_results(folder: str | Path) -> dict[str, dict[str, Any]]:
 # ------------------------------------------------------------------ CLI
 
 
+def add_study_arguments(
+    p: argparse.ArgumentParser, *, profile: str, method: str, flights: int | None
+) -> None:
+    """The options that pick a study's flights (shared by ``safeyaw montecarlo`` and
+    ``safeyaw causes``): --profile, --method, --flights, --seed, --jobs, --set."""
+    p.add_argument("--profile", choices=PROFILES, default=profile, help="mission profile")
+    what = f"yaw method (default: {method})"
+    p.add_argument("--method", choices=[*METHODS, "all"], default=method, help=what)
+    default = "study.flights" if flights is None else str(flights)
+    p.add_argument(
+        "--flights", type=int, default=flights, help=f"flights per method (default: {default})"
+    )
+    p.add_argument("--seed", type=int, help="base seed (default: study.seed)")
+    p.add_argument(
+        "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override, e.g. --set obstacles.speed_m_s=0.4 (repeatable)",
+    )
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``safeyaw montecarlo``."""
     p = subparsers.add_parser(
@@ -479,25 +505,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--profile", choices=PROFILES, default="infinity", help="mission profile")
+    add_study_arguments(p, profile="infinity", method="all", flights=None)
     p.add_argument("--scenario", help="a scenario TOML file instead of a shipped profile")
-    p.add_argument(
-        "--method", choices=[*METHODS, "all"], default="all", help="yaw method (default: all)"
-    )
-    p.add_argument("--flights", type=int, help="flights per method (default: study.flights)")
-    p.add_argument("--seed", type=int, help="base seed (default: study.seed)")
-    p.add_argument(
-        "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
-    )
     p.add_argument("--out", default="results", help="output folder (default: results)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="scenario override, e.g. --set obstacles.speed=0.4 (repeatable)",
-    )
     p.add_argument("--backend", choices=["core", "reference"], default="core")
     p.add_argument("--duration", type=float, help="fly only the first DURATION s of each flight")
     p.add_argument(

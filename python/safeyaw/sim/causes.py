@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
@@ -56,7 +55,6 @@ from safeyaw.reference.controller import ControllerFlag
 from safeyaw.sim.closed_loop import METHODS, FlightOptions, controller_params, run_flight
 from safeyaw.sim.obstacles import ObstacleSet
 from safeyaw.sim.scenario import (
-    PROFILES,
     Scenario,
     ScenarioError,
     apply_overrides,
@@ -281,32 +279,22 @@ def format_table(results: dict[str, list[CollisionCause | None]], title: str = "
         lines.append("  ".join(x.rjust(w) if j else x.ljust(w) for j, (x, w) in
                                enumerate(zip(r, widths, strict=True))))  # fmt: skip
     lines.append(
-        "cause: collisions it applies to (as the primary cause); causes in safeyaw.sim.causes"
+        "cause: collisions it applies to (as the primary cause); definitions: safeyaw causes --help"
     )
     return "\n".join(lines)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``safeyaw causes``."""
+    from safeyaw.montecarlo import add_study_arguments
+
     p = subparsers.add_parser(
         "causes",
         help="why the flights of a study collided (late detection, velocity error, ...)",
         description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--profile", choices=PROFILES, default="sine", help="mission profile")
-    p.add_argument(
-        "--method", choices=[*METHODS, "all"], default="fixed", help="yaw method (default: fixed)"
-    )
-    p.add_argument("--flights", type=int, default=30, help="flights per method (default: 30)")
-    p.add_argument("--seed", type=int, help="base seed (default: study.seed)")
-    p.add_argument(
-        "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
-    )
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="scenario override, e.g. --set camera.all_round=true (repeatable)",
-    )  # fmt: skip
+    add_study_arguments(p, profile="sine", method="fixed", flights=30)
     p.add_argument("--out", help="also write the per-flight diagnoses to this JSON file")
     p.set_defaults(func=_main)
     return p
