@@ -175,6 +175,18 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="flight", file=sys.stderr)
 
 
+def check_study_args(methods: list[str], flights: int, jobs: int) -> None:
+    """ValueError naming the argument unless every method is known, flights >= 1 and
+    jobs >= 1 (the study runners' shared checks)."""
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"method must be one of {list(METHODS)}, got {m!r}")
+    if not (isinstance(flights, int) and flights >= 1):
+        raise ValueError(f"flights must be an int >= 1, got {flights!r}")
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+
+
 def run_study(
     scenario: Scenario,
     methods: list[str],
@@ -208,13 +220,7 @@ def run_study(
         ``safeyaw[dask]`` extra. The records are the same as the local runner's.
     """
     options = FlightOptions() if options is None else options
-    for m in methods:
-        if m not in METHODS:
-            raise ValueError(f"method must be one of {list(METHODS)}, got {m!r}")
-    if not (isinstance(flights, int) and flights >= 1):
-        raise ValueError(f"flights must be an int >= 1, got {flights!r}")
-    if not (isinstance(jobs, int) and jobs >= 1):
-        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+    check_study_args(methods, flights, jobs)
     # interleave methods so a partial run (and the bar's rate) covers every method
     tasks = [(m, i) for i in range(flights) for m in methods]
     bar = _progress(len(tasks), progress, f"{scenario.name} x {len(methods)} method(s)")

@@ -240,13 +240,9 @@ def study_causes(
     """Per method, one entry per flight: its :class:`CollisionCause`, or None if it was
     collision-free."""
     options = FlightOptions() if options is None else options
-    for m in methods:
-        if m not in METHODS:
-            raise ValueError(f"method must be one of {list(METHODS)}, got {m!r}")
-    if not (isinstance(flights, int) and flights >= 1):
-        raise ValueError(f"flights must be an int >= 1, got {flights!r}")
-    if not (isinstance(jobs, int) and jobs >= 1):
-        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+    from safeyaw.montecarlo import check_study_args
+
+    check_study_args(methods, flights, jobs)
     tasks = [(m, i) for m in methods for i in range(flights)]
     if jobs == 1:
         _init(scenario, seed, options)
