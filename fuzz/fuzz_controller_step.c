@@ -192,6 +192,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             fz_fail();
         }
     }
+    /* the shaped yaw: wrapped, in the state, and never faster than the old rate or W */
+    if (!(out.psi_cmd_rad > -SY_PI && out.psi_cmd_rad <= SY_PI) ||
+        state.psi_cmd_rad != out.psi_cmd_rad || state.yaw_rate_rad_s != out.yaw_rate_cmd_rad_s ||
+        !(fabsf(out.yaw_rate_cmd_rad_s) <=
+          fmaxf(fabsf(state_before.yaw_rate_rad_s), params.yaw_rate_max_rad_s) * 1.0001f)) {
+        fz_fail();
+    }
     if (!finite_n(state.mu_prev_m_s2, 3) || !isfinite(state.psi_prev_rad) ||
         state.psi_prev_rad != out.psi_d_rad || state.t_prev_s != in.t_s ||
         memcmp(state.mu_prev_m_s2, out.mu_m_s2, sizeof state.mu_prev_m_s2) != 0) {

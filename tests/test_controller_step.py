@@ -268,10 +268,20 @@ def test_fixed_yaw(backend):
     sp = Setpoint(r_d_m=[0, 0, 1], yaw_d_rad=3.5)
     out = backend.controller_step(HOVER, sp, obs, 0.0, params=params)
     assert out.psi_d_rad == pytest.approx(3.5 - 2 * math.pi, abs=1e-6)  # wrapped
-    # q_d has that yaw: body x projected on the plane points along psi_d
-    w, x, y, z = out.q_d
-    heading = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    assert heading == pytest.approx(out.psi_d_rad, abs=1e-5)
+
+    def heading(q):
+        w, x, y, z = q
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    # shaped (the default): q_d has psi_cmd, which a first step (dt = 0) leaves at the
+    # reset value 0
+    assert out.psi_cmd_rad == 0.0 and out.yaw_rate_cmd_rad_s == 0.0
+    assert heading(out.q_d) == pytest.approx(0.0, abs=1e-6)
+    # shaping off (the paper): q_d has psi_d
+    params = replace(params, yaw_shaping=False)
+    out = backend.controller_step(HOVER, sp, obs, 0.0, params=params)
+    assert out.psi_cmd_rad == out.psi_d_rad
+    assert heading(out.q_d) == pytest.approx(out.psi_d_rad, abs=1e-5)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -232,7 +232,8 @@ def test_qp_result_bit_identical_to_host(bench, host, family):
 
 def _controller_cases():
     """Seeded flight states over N and every yaw method, plus edge cases: the first step
-    (t_prev = -1), no setpoint yaw, obstacles inside their barrier, an empty set, N = 32."""
+    (t_prev = -1), no setpoint yaw, obstacles inside their barrier, an empty set, N = 32,
+    a saturated mixer."""
     from dataclasses import replace
 
     from safeyaw.bench.controller import METHODS, random_case
@@ -250,6 +251,12 @@ def _controller_cases():
     pos = inside.position_m.copy()
     pos[0] = np.asarray(inside.r_m, np.float32) + np.float32(0.05)
     cases.append(replace(inside, position_m=pos))
+    # rolled 60 deg and spinning: the attitude law asks more than the mixer has (SY_CLAMPED)
+    rolled = random_case(rng, 2, 2)
+    half = math.radians(30.0)
+    cases.append(
+        replace(rolled, q=(math.cos(half), math.sin(half), 0.0, 0.0), w_rad_s=(5.0, 0.0, 3.0))
+    )
     return cases
 
 

@@ -140,6 +140,7 @@ typedef struct {
 /* Diagnostics (read by the log task; every field is one aligned word). */
 typedef struct {
     float psi_d_rad;
+    float psi_cmd_rad; /* shaped yaw the attitude target uses [rad] */
     float gamma_max;
     float delta;
     float min_h_m_s2;
@@ -482,6 +483,7 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
         g_ctl.last_torque_n_m[1] = o->tau_n_m[1];
         g_ctl.last_torque_n_m[2] = o->tau_n_m[2];
         g_diag.psi_d_rad = o->psi_d_rad;
+        g_diag.psi_cmd_rad = o->psi_cmd_rad;
         g_diag.gamma_max = o->diag.gamma_max;
         g_diag.delta = o->diag.delta;
         g_diag.min_h_m_s2 = o->diag.min_h_m_s2;
@@ -687,6 +689,12 @@ PARAM_ADD(PARAM_INT32, maxCand, &g_ctl.user.perception.search.max_candidates)
 PARAM_ADD(PARAM_FLOAT, fixedYaw, &g_ctl.user.fixed_yaw_rad)
 /** @brief look-ahead holds the yaw below this reference speed [m/s] */
 PARAM_ADD(PARAM_FLOAT, laMinSpeed, &g_ctl.user.look_ahead_min_speed_m_s)
+/** @brief yaw shaping (ours): 1 the attitude follows psi_cmd, 0 psi_d (the paper) */
+PARAM_ADD(PARAM_INT32, shape, &g_ctl.user.yaw_shaping)
+/** @brief yaw shaping rate limit, (0, 100] [rad/s] */
+PARAM_ADD(PARAM_FLOAT, rateMax, &g_ctl.user.yaw_rate_max_rad_s)
+/** @brief yaw shaping acceleration limit, (0, 1e4] [rad/s^2] */
+PARAM_ADD(PARAM_FLOAT, accMax, &g_ctl.user.yaw_accel_max_rad_s2)
 PARAM_GROUP_STOP(syYaw)
 
 /* Safety filter: CBF rows and the CLF-CBF-QP (eq. QPFilter). */
@@ -742,6 +750,8 @@ PARAM_GROUP_STOP(syCtl)
 LOG_GROUP_START(syYaw)
 /** @brief desired yaw psi_d [rad] */
 LOG_ADD(LOG_FLOAT, psiD, &g_diag.psi_d_rad)
+/** @brief shaped yaw psi_cmd the attitude target uses [rad] */
+LOG_ADD(LOG_FLOAT, psiCmd, &g_diag.psi_cmd_rad)
 /** @brief Gamma_max on the search grid */
 LOG_ADD(LOG_FLOAT, gammaMax, &g_diag.gamma_max)
 LOG_GROUP_STOP(syYaw)

@@ -92,6 +92,10 @@ sy_controller_params_t sy_controller_params_default(void)
     p.yaw_method = SY_YAW_SAFETY_AWARE;            /* the paper's method */
     p.fixed_yaw_rad = 0.0f;                        /* [rad] */
     p.look_ahead_min_speed_m_s = 0.05f;            /* [m/s] chosen here */
+    p.yaw_shaping = 1;                             /* ours: on (controller.h 4b) */
+    p.yaw_rate_max_rad_s = 2.5f; /* [rad/s] ramp lag 2 k_w W / k_q = 0.25 rad (controller.h) */
+    p.yaw_accel_max_rad_s2 =
+        23.0f; /* [rad/s^2] half the yaw torque at hover / J_zz (controller.h) */
     p.thrust = sy_ctl_thrust_params_default();     /* control.h */
     p.attitude = sy_ctl_attitude_params_default(); /* control.h */
     p.mixer = sy_ctl_mixer_params_default();       /* control.h */
@@ -113,6 +117,8 @@ sy_status_t sy_controller_state_init(sy_controller_state_t *state, float psi0_ra
     state->mu_prev_m_s2[1] = 0.0f;
     state->mu_prev_m_s2[2] = 0.0f;
     state->psi_prev_rad = sy_ctrl_wrap(psi0_rad);
+    state->psi_cmd_rad = state->psi_prev_rad;
+    state->yaw_rate_rad_s = 0.0f;
     state->t_prev_s = -1.0f;
     state->steps = 0;
     return SY_OK;
@@ -157,13 +163,16 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
     if (!(sy_nan_unless_finite(p->safety_factor) + sy_nan_unless_finite(p->uav_radius_m) +
               sy_nan_unless_finite(p->cbf_sigma_k) + sy_nan_unless_finite(p->cbf_sigma_max_m) +
               sy_nan_unless_finite(p->fixed_yaw_rad) +
-              sy_nan_unless_finite(p->look_ahead_min_speed_m_s) + sy_ctrl_nan3(p->mu_min_m_s2) +
+              sy_nan_unless_finite(p->look_ahead_min_speed_m_s) +
+              sy_nan_unless_finite(p->yaw_rate_max_rad_s) +
+              sy_nan_unless_finite(p->yaw_accel_max_rad_s2) + sy_ctrl_nan3(p->mu_min_m_s2) +
               sy_ctrl_nan3(p->mu_max_m_s2) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (p->yaw_method < SY_YAW_SAFETY_AWARE || p->yaw_method > SY_YAW_NEAREST ||
-        (p->safety_filter != 0 && p->safety_filter != 1)) {
+        (p->safety_filter != 0 && p->safety_filter != 1) ||
+        (p->yaw_shaping != 0 && p->yaw_shaping != 1)) {
         return SY_ERR_RANGE;
     }
     if (!(p->safety_factor >= 1.0f && p->safety_factor <= 100.0f) ||
@@ -171,7 +180,9 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
         !(p->cbf_sigma_k >= 0.0f && p->cbf_sigma_k <= 10.0f) ||
         !(p->cbf_sigma_max_m >= 0.0f && p->cbf_sigma_max_m <= 10.0f) ||
         !(fabsf(p->fixed_yaw_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
-        !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f)) {
+        !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f) ||
+        !(p->yaw_rate_max_rad_s > 0.0f && p->yaw_rate_max_rad_s <= 100.0f) ||
+        !(p->yaw_accel_max_rad_s2 > 0.0f && p->yaw_accel_max_rad_s2 <= 1.0e4f)) {
         return SY_ERR_RANGE;
     }
     /* The box is checked here too: the filter-off path does not call the QP.
@@ -192,11 +203,15 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
     const sy_obstacle_set_t *set = &in->obstacles;
 
     if (!(sy_ctrl_nan3(state->mu_prev_m_s2) + (state->psi_prev_rad - state->psi_prev_rad) +
+              (state->psi_cmd_rad - state->psi_cmd_rad) +
+              (state->yaw_rate_rad_s - state->yaw_rate_rad_s) +
               (state->t_prev_s - state->t_prev_s) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
     if (!(fabsf(state->psi_prev_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
+        !(fabsf(state->psi_cmd_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
+        !(fabsf(state->yaw_rate_rad_s) <= SY_YAW_RATE_STATE_MAX) ||
         !(fabsf(state->mu_prev_m_s2[0]) <= SY_QP_MAX_ABS) ||
         !(fabsf(state->mu_prev_m_s2[1]) <= SY_QP_MAX_ABS) ||
         !(fabsf(state->mu_prev_m_s2[2]) <= SY_QP_MAX_ABS)) {
@@ -382,6 +397,43 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
     return SY_OK;
 }
 
+/* ----------------------------------------------- stage 4b: yaw shaping */
+
+/* psi_cmd and its rate after one step towards psi_d (controller.h 4b). */
+static SY_CTRL_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
+                                               const sy_controller_state_t *state,
+                                               sy_controller_work_t *work, float t_s)
+{
+    const float a = p->yaw_accel_max_rad_s2;
+    float dt = state->t_prev_s >= 0.0f ? t_s - state->t_prev_s : 0.0f;
+    float e, e_abs, goal, stop, dw, rate;
+
+    if (p->yaw_shaping == 0) {
+        work->psi_cmd = work->psi_d;
+        work->yaw_rate = 0.0f;
+        return;
+    }
+    if (!(dt > 0.0f)) {
+        work->psi_cmd = sy_ctrl_wrap(state->psi_cmd_rad);
+        work->yaw_rate = state->yaw_rate_rad_s;
+        return;
+    }
+    dt = dt < SY_YAW_SHAPING_DT_MAX_S ? dt : SY_YAW_SHAPING_DT_MAX_S;
+    e = sy_ctrl_wrap(work->psi_d - state->psi_cmd_rad);
+    e_abs = fabsf(e);
+    stop = sqrtf(0.25f * a * a * dt * dt + 2.0f * a * e_abs) - 0.5f * a * dt;
+    goal = p->yaw_rate_max_rad_s;
+    goal = stop < goal ? stop : goal;
+    goal = e_abs / dt < goal ? e_abs / dt : goal;
+    goal = e < 0.0f ? -goal : goal;
+    dw = goal - state->yaw_rate_rad_s;
+    dw = dw > a * dt ? a * dt : dw;
+    dw = dw < -a * dt ? -a * dt : dw;
+    rate = state->yaw_rate_rad_s + dw;
+    work->yaw_rate = rate;
+    work->psi_cmd = sy_ctrl_wrap(state->psi_cmd_rad + rate * dt);
+}
+
 /* ------------------------------------------ stage 5: LQR, CLF row and QP */
 
 static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t *p,
@@ -462,8 +514,8 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t
 
     static const float zero[3] = {0.0f, 0.0f, 0.0f};
 
-    /* mu is finite (QP output or clipped mu_d), psi_d wrapped to (-pi, pi]. */
-    s = sy_ctl_attitude_target_core(&p->thrust, work->mu, work->psi_d, &work->target);
+    /* mu is finite (QP output or clipped mu_d), psi_cmd wrapped to (-pi, pi]. */
+    s = sy_ctl_attitude_target_core(&p->thrust, work->mu, work->psi_cmd, &work->target);
     if (s < 0) {
         return s;
     }
@@ -535,6 +587,8 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
         out->q_d[i] = work->target.q_d[i];
     }
     out->psi_d_rad = work->psi_d;
+    out->psi_cmd_rad = work->psi_cmd;
+    out->yaw_rate_cmd_rad_s = work->yaw_rate;
 
     diag->qp_status = filtered ? work->qp_result.status : SY_OK;
     diag->qp_phase = filtered ? work->qp_result.phase : 0;
@@ -559,6 +613,8 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
         state->mu_prev_m_s2[i] = work->mu[i];
     }
     state->psi_prev_rad = work->psi_d;
+    state->psi_cmd_rad = work->psi_cmd;
+    state->yaw_rate_rad_s = work->yaw_rate;
     state->t_prev_s = in->t_s;
     if (state->steps < SY_CTRL_STEPS_MAX) {
         state->steps++;
@@ -628,6 +684,7 @@ sy_status_t sy_controller_step(const sy_controller_params_t *params, sy_controll
                          params->yaw_method == SY_YAW_SAFETY_AWARE
                              ? sy_ctrl_perceive(params, state->psi_prev_rad, work)
                              : sy_ctrl_yaw(params, state, work, in)) ||
+        (sy_ctrl_shape_yaw(params, state, work, in->t_s), 0) ||
         sy_ctrl_fold(work, sy_ctrl_filter(params, work, in)) ||
         sy_ctrl_fold(work, sy_ctrl_actuate(params, work, in))) {
         return work->status;

@@ -216,7 +216,8 @@ class _Diag:
 
     def __init__(self) -> None:
         for name in (
-            "psi_d_rad", "gamma_max", "delta", "min_h_m_s2", "cbf_relax", "acc_z_m_s2",
+            "psi_d_rad", "psi_cmd_rad", "gamma_max", "delta", "min_h_m_s2", "cbf_relax",
+            "acc_z_m_s2",
         ):  # fmt: skip
             setattr(self, name, 0.0)
         for name in (
@@ -660,6 +661,7 @@ class FakeApp:
             o = ctl.out
             self._running = True
             diag.psi_d_rad, diag.gamma_max = o.psi_d_rad, o.diag.gamma_max
+            diag.psi_cmd_rad = o.psi_cmd_rad
             diag.delta, diag.min_h_m_s2 = o.diag.delta, o.diag.min_h_m_s2
             diag.cbf_relax, diag.qp_status = o.diag.cbf_relax, o.diag.qp_status
             diag.qp_iterations, diag.n_tracks = o.diag.qp_iterations, o.diag.n_obstacles

@@ -108,6 +108,9 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("maxCand", "INT32", _U + "perception.search.max_candidates"),
             ("fixedYaw", "FLOAT", _U + "fixed_yaw_rad"),
             ("laMinSpeed", "FLOAT", _U + "look_ahead_min_speed_m_s"),
+            ("shape", "INT32", _U + "yaw_shaping"),
+            ("rateMax", "FLOAT", _U + "yaw_rate_max_rad_s"),
+            ("accMax", "FLOAT", _U + "yaw_accel_max_rad_s2"),
         ],
     )
     + _entries(
@@ -152,7 +155,11 @@ APP_LOGS: tuple[Entry, ...] = tuple(
     _entries(
         "LOG",
         "syYaw",
-        [("psiD", "FLOAT", _D + "psi_d_rad"), ("gammaMax", "FLOAT", _D + "gamma_max")],
+        [
+            ("psiD", "FLOAT", _D + "psi_d_rad"),
+            ("psiCmd", "FLOAT", _D + "psi_cmd_rad"),
+            ("gammaMax", "FLOAT", _D + "gamma_max"),
+        ],
     )
     + _entries(
         "LOG",

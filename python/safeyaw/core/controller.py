@@ -81,6 +81,9 @@ def controller_params_to_c(params: ControllerParams) -> object:
     c.yaw_method = int(params.yaw_method)
     c.fixed_yaw_rad = params.fixed_yaw_rad
     c.look_ahead_min_speed_m_s = params.look_ahead_min_speed_m_s
+    c.yaw_shaping = 1 if params.yaw_shaping else 0
+    c.yaw_rate_max_rad_s = params.yaw_rate_max_rad_s
+    c.yaw_accel_max_rad_s2 = params.yaw_accel_max_rad_s2
     c.thrust = thrust_params_to_c(params.thrust)[0]
     c.attitude = attitude_params_to_c(params.attitude)[0]
     c.mixer = mixer_params_to_c(params.mixer)[0]
@@ -91,6 +94,8 @@ def _state_to_c(state: ControllerState) -> object:
     c = ffi.new("sy_controller_state_t *")
     c.mu_prev_m_s2 = [float(x) for x in state.mu_prev_m_s2]
     c.psi_prev_rad = state.psi_prev_rad
+    c.psi_cmd_rad = state.psi_cmd_rad
+    c.yaw_rate_rad_s = state.yaw_rate_rad_s
     c.t_prev_s = state.t_prev_s
     c.steps = state.steps
     return c
@@ -100,6 +105,8 @@ def _state_from_c(c: object) -> ControllerState:
     return ControllerState(
         mu_prev_m_s2=_arr(c.mu_prev_m_s2, 3),  # type: ignore[attr-defined]
         psi_prev_rad=float(c.psi_prev_rad),  # type: ignore[attr-defined]
+        psi_cmd_rad=float(c.psi_cmd_rad),  # type: ignore[attr-defined]
+        yaw_rate_rad_s=float(c.yaw_rate_rad_s),  # type: ignore[attr-defined]
         t_prev_s=float(c.t_prev_s),  # type: ignore[attr-defined]
         steps=int(c.steps),  # type: ignore[attr-defined]
     )
@@ -167,6 +174,8 @@ def _output_from_c(out: object, state: object) -> ControllerOutput:
         status=Status(o.status),  # type: ignore[attr-defined]
         diag=diag,
         state=_state_from_c(state),
+        psi_cmd_rad=float(o.psi_cmd_rad),  # type: ignore[attr-defined]
+        yaw_rate_cmd_rad_s=float(o.yaw_rate_cmd_rad_s),  # type: ignore[attr-defined]
     )
 
 

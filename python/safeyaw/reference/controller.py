@@ -66,6 +66,7 @@ __all__ = [
     "VehicleState",
     "YawMethod",
     "controller_step",
+    "shape_yaw",
 ]
 
 #: Horizontal range clamp of the perception input (SY_DISTANCE_MAX_M) [m].
@@ -75,6 +76,10 @@ MIN_BEARING_M = 1.0e-3
 #: min_h / min_barrier without obstacles (SY_CONTROLLER_NO_OBSTACLE = FLT_MAX).
 NO_OBSTACLE = float(np.finfo(np.float32).max)
 _TIME_MAX_S = 1.0e6  # SY_TRACK_TIME_MAX_S
+#: Longest step the yaw shaping integrates over (SY_YAW_SHAPING_DT_MAX_S) [s].
+YAW_SHAPING_DT_MAX_S = 0.1
+#: Bound of the shaping rate in the state (SY_YAW_RATE_STATE_MAX) [rad/s].
+YAW_RATE_STATE_MAX = 1.0e3
 _RISK_EXP_MAX = 20.0  # SY_RISK_EXP_MAX
 _BETA_MIN = 1.0e-9  # SY_BETA_MIN
 
@@ -212,6 +217,16 @@ class ControllerParams:
         psi_d of the fixed method without a setpoint yaw, |.| <= 50. Default 0.
     look_ahead_min_speed_m_s : float, m/s
         The look-ahead method holds psi_d below this |v_d,xy|, in (0, 1e3]. Default 0.05.
+    yaw_shaping : bool
+        Ours, not the paper's: the attitude target follows psi_cmd, psi_d shaped by a rate
+        and an acceleration limit (:func:`shape_yaw`). False: psi_d itself (the paper).
+        Default True.
+    yaw_rate_max_rad_s : float, rad/s
+        Shaping rate limit, in (0, 100]. Default 2.5: the yaw loop's lag behind a ramp,
+        2 k_w W / k_q, stays at 0.25 rad (docs/controller.md).
+    yaw_accel_max_rad_s2 : float, rad/s^2
+        Shaping acceleration limit, in (0, 1e4]. Default 23: half of the yaw torque the
+        mixer has around hover, 4 k (f_max - m g / 4), over J_zz (docs/controller.md).
     """
 
     position: PositionParams = field(default_factory=PositionParams)
@@ -232,6 +247,9 @@ class ControllerParams:
     yaw_method: YawMethod = YawMethod.SAFETY_AWARE
     fixed_yaw_rad: float = 0.0
     look_ahead_min_speed_m_s: float = 0.05
+    yaw_shaping: bool = True
+    yaw_rate_max_rad_s: float = 2.5
+    yaw_accel_max_rad_s2: float = 23.0
     thrust: ThrustParams = field(default_factory=ThrustParams)
     attitude: AttitudeParams = field(default_factory=AttitudeParams)
     mixer: MixerParams = field(default_factory=MixerParams)
@@ -281,6 +299,16 @@ class ControllerParams:
         if not 0.0 < speed <= 1e3:
             raise ValueError(f"look_ahead_min_speed_m_s must be in (0, 1e3] m/s, got {speed!r}")
         set_(self, "look_ahead_min_speed_m_s", speed)
+        if not isinstance(self.yaw_shaping, bool):
+            raise ValueError(f"yaw_shaping must be a bool, got {self.yaw_shaping!r}")
+        for name, hi, unit in (
+            ("yaw_rate_max_rad_s", 100.0, "rad/s"),
+            ("yaw_accel_max_rad_s2", 1e4, "rad/s^2"),
+        ):
+            value = _finite(name, getattr(self, name))
+            if not 0.0 < value <= hi:
+                raise ValueError(f"{name} must be in (0, {hi:g}] {unit}, got {value!r}")
+            set_(self, name, value)
         for name, cls in (
             ("position", PositionParams),
             ("clf", ClfParams),
@@ -417,14 +445,18 @@ class ControllerState:
     """What one step hands to the next (``sy_controller_state_t``).
 
     mu_prev_m_s2 : (3,) m/s^2 -- previous filtered mu (h_k is evaluated at it; 0 = hover);
-    psi_prev_rad : rad -- previous psi_d; t_prev_s : s -- previous time, -1 before the
-    first step; steps : int -- completed steps.
+    psi_prev_rad : rad -- previous psi_d; psi_cmd_rad : rad -- the shaped yaw of the
+    attitude target, None: psi_prev_rad (a reset); yaw_rate_rad_s : rad/s -- its rate,
+    |.| <= 1e3; t_prev_s : s -- previous time, -1 before the first step; steps : int --
+    completed steps.
     """
 
     mu_prev_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
     psi_prev_rad: float = 0.0
     t_prev_s: float = -1.0
     steps: int = 0
+    psi_cmd_rad: float | None = None
+    yaw_rate_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
         mu = _vector("mu_prev_m_s2", self.mu_prev_m_s2)
@@ -434,6 +466,12 @@ class ControllerState:
         object.__setattr__(self, "mu_prev_m_s2", mu)
         psi = _in("psi_prev_rad", self.psi_prev_rad, -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD, " rad")
         object.__setattr__(self, "psi_prev_rad", _wrap(psi))
+        if self.psi_cmd_rad is None:
+            object.__setattr__(self, "psi_cmd_rad", self.psi_prev_rad)
+        cmd = _in("psi_cmd_rad", self.psi_cmd_rad, -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD, " rad")
+        object.__setattr__(self, "psi_cmd_rad", _wrap(cmd))
+        rate = _in("yaw_rate_rad_s", self.yaw_rate_rad_s, -YAW_RATE_STATE_MAX, YAW_RATE_STATE_MAX)
+        object.__setattr__(self, "yaw_rate_rad_s", rate)
         object.__setattr__(self, "t_prev_s", _finite("t_prev_s", self.t_prev_s))
 
 
@@ -464,7 +502,9 @@ class ControllerOutput:
     """Result of :func:`controller_step`.
 
     thrust_n (N), tau_n_m (3,) N m, motor_force_n (4,) N: what the clamped motor forces
-    achieve; thrust_cmd_n, tau_cmd_n_m: before the mixer; psi_d_rad in (-pi, pi];
+    achieve; thrust_cmd_n, tau_cmd_n_m: before the mixer; psi_d_rad in (-pi, pi]: the
+    method's yaw reference; psi_cmd_rad in (-pi, pi], yaw_rate_cmd_rad_s: the shaped yaw
+    the attitude target uses and its rate;
     mu_m_s2, mu_d_m_s2 (3,) m/s^2; q_d (4,); status; diag; state: the next
     :class:`ControllerState`.
     """
@@ -481,11 +521,37 @@ class ControllerOutput:
     status: Status
     diag: ControllerDiag
     state: ControllerState
+    psi_cmd_rad: float = 0.0
+    yaw_rate_cmd_rad_s: float = 0.0
 
 
 def _check_type(name: str, value: object, cls: type) -> None:
     if not isinstance(value, cls):
         raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+
+
+def shape_yaw(
+    psi_d: float, psi_cmd: float, rate: float, dt_s: float, rate_max: float, accel_max: float
+) -> tuple[float, float]:
+    """One step of the yaw shaping (docs/controller.md, "Yaw shaping"): the next psi_cmd
+    and its rate.
+
+    psi_cmd moves towards psi_d the short way with |rate| <= rate_max and a rate change of
+    at most accel_max dt per step, braking in time to stop at psi_d: a discrete
+    time-optimal double integrator. ``dt_s`` <= 0 leaves both unchanged; steps longer than
+    YAW_SHAPING_DT_MAX_S count as that.
+    """
+    if not dt_s > 0.0:
+        return psi_cmd, rate
+    dt = min(dt_s, YAW_SHAPING_DT_MAX_S)
+    err = _wrap(psi_d - psi_cmd)
+    # Braking at accel_max in steps of dt covers v dt (1 + 2 + ... ) = v^2 / (2 a) + v dt / 2:
+    # the largest speed that still stops within |err| solves that for v.
+    half = 0.5 * accel_max * dt
+    stop = math.sqrt(half * half + 2.0 * accel_max * abs(err)) - half
+    goal = math.copysign(min(rate_max, stop, abs(err) / dt), err)
+    new_rate = rate + min(max(goal - rate, -accel_max * dt), accel_max * dt)
+    return _wrap(psi_cmd + new_rate * dt), new_rate
 
 
 def _perceive(
@@ -623,6 +689,20 @@ def controller_step(
     psi = _wrap(psi)
     status = _worse(status, yaw_status)
 
+    # 4b. yaw shaping (ours): the attitude target follows psi_cmd
+    if params.yaw_shaping:
+        dt = t_s - state.t_prev_s if state.t_prev_s >= 0 else 0.0
+        psi_cmd, yaw_rate = shape_yaw(
+            psi,
+            state.psi_cmd_rad,
+            state.yaw_rate_rad_s,
+            dt,
+            params.yaw_rate_max_rad_s,
+            params.yaw_accel_max_rad_s2,
+        )
+    else:
+        psi_cmd, yaw_rate = psi, 0.0
+
     # 5. LQR, CLF row, QP or filter off
     mu_d = position_control(
         r, v, setpoint.r_d_m, setpoint.v_d_m_s, params.position, setpoint.a_d_m_s2
@@ -649,7 +729,7 @@ def controller_step(
     status = _worse(status, qp_status if params.safety_filter else qp_filter_status)
 
     # 6. attitude and mixer
-    target = desired_attitude(mu, psi, params.thrust)
+    target = desired_attitude(mu, psi_cmd, params.thrust)
     if target.status != Status.OK:
         flags |= ControllerFlag.ATTITUDE_CLAMPED
         status = _worse(status, target.status)
@@ -682,6 +762,8 @@ def controller_step(
         state,
         mu_prev_m_s2=np.array(mu, dtype=float),
         psi_prev_rad=psi,
+        psi_cmd_rad=psi_cmd,
+        yaw_rate_rad_s=yaw_rate,
         t_prev_s=t_s,
         steps=min(state.steps + 1, 1 << 30),
     )
@@ -698,4 +780,6 @@ def controller_step(
         status=status,
         diag=diag,
         state=next_state,
+        psi_cmd_rad=psi_cmd,
+        yaw_rate_cmd_rad_s=yaw_rate,
     )

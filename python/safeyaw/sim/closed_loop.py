@@ -279,6 +279,9 @@ def controller_params(
         perception=replace(base.perception, sensor=sensor),
         yaw_method=ym,
         fixed_yaw_rad=0.0,
+        yaw_shaping=scenario.yaw.shaping,
+        yaw_rate_max_rad_s=scenario.yaw.rate_max_rad_s,
+        yaw_accel_max_rad_s2=scenario.yaw.accel_max_rad_s2,
         thrust=replace(
             base.thrust,
             mass_kg=veh.mass_kg,

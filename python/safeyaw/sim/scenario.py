@@ -1,8 +1,8 @@
 """Scenario files: mission profiles of the paper's Section IV as validated, frozen data.
 
 A scenario is a TOML file (``safeyaw/scenarios/infinity.toml``, ``sine.toml``) with the
-tables ``[reference]``, ``[obstacles]``, ``[camera]``, ``[tracks]``, ``[safety]``, ``[timing]``,
-``[study]`` and an optional ``[vehicle]`` of overrides of
+tables ``[reference]``, ``[obstacles]``, ``[camera]``, ``[tracks]``, ``[safety]``,
+``[yaw]``, ``[timing]``, ``[study]`` and an optional ``[vehicle]`` of overrides of
 :class:`~safeyaw.sim.crazyflie.CrazyflieParams`. Every key maps to a field of a frozen
 dataclass below with the same name (units in the name); unknown keys and bad values
 raise :class:`ScenarioError` naming the dotted key and its valid range.
@@ -43,7 +43,7 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
@@ -595,6 +595,37 @@ class SafetyConfig(_Section):
 
 
 @dataclass(frozen=True)
+class YawConfig(_Section):
+    """How the yaw reference is flown (``sy_controller_params_t``, controller.h step 4b).
+
+    Parameters
+    ----------
+    shaping : bool
+        Ours, not the paper's: the attitude target follows psi_cmd, the method's psi_d
+        with a rate and an acceleration limit (docs/controller.md, "Yaw shaping"). false:
+        psi_d itself, as the paper flies it. Default true.
+    rate_max_rad_s : float, rad/s
+        Rate limit, in (0, 100]. 2.5: the yaw loop's lag behind a ramp, 2 k_w W / k_q
+        (k_q = 800 1/s^2, k_w = 40 1/s), stays at 0.25 rad.
+    accel_max_rad_s2 : float, rad/s^2
+        Acceleration limit, in (0, 1e4]. 23: half of the yaw torque the mixer has around
+        hover, 4 k (f_max - m g / 4) = 1.37e-3 N m, over J_zz = 2.93e-5 kg m^2; the other
+        half is left to roll and pitch.
+    """
+
+    shaping: bool = True
+    rate_max_rad_s: float = 2.5
+    accel_max_rad_s2: float = 23.0
+
+    _SECTION: ClassVar[str] = "yaw"
+    _SPEC: ClassVar[dict[str, tuple]] = {
+        "shaping": ("bool",),
+        "rate_max_rad_s": ("num", 0.0, 100.0, OPEN_LO),
+        "accel_max_rad_s2": ("num", 0.0, 1e4, OPEN_LO),
+    }
+
+
+@dataclass(frozen=True)
 class TimingConfig(_Section):
     """Simulation timing.
 
@@ -663,6 +694,7 @@ _SECTIONS = {
     "camera": CameraConfig,
     "tracks": TracksConfig,
     "safety": SafetyConfig,
+    "yaw": YawConfig,
     "timing": TimingConfig,
     "study": StudyConfig,
 }
@@ -686,6 +718,7 @@ class Scenario:
     timing: TimingConfig
     vehicle: CrazyflieParams
     study: StudyConfig
+    yaw: YawConfig = field(default_factory=YawConfig)
 
     def __post_init__(self) -> None:
         # checks that tie two tables together (each table checked its own keys)

@@ -37,12 +37,29 @@
  *                          at psi_prev when the set is empty or that
  *                          obstacle's r_k < SY_CONTROLLER_MIN_BEARING_M
  *                          (straight above or below: no bearing).
- *     psi_d is wrapped to (-pi, pi] and becomes the next psi_prev.
+ *     psi_d is wrapped to (-pi, pi] and becomes the next psi_prev (the
+ *     perception's eq. DesiredYaw penalty acts on psi_d, not on the shaped yaw).
+ *  4b. Yaw shaping (ours, params->yaw_shaping = 1): psi_cmd follows psi_d with
+ *     |rate| <= W = yaw_rate_max_rad_s and |rate change| <= A dt, A =
+ *     yaw_accel_max_rad_s2, dt = min(t_s - t_prev_s, SY_YAW_SHAPING_DT_MAX_S)
+ *     (no motion on the first step or when time did not advance):
+ *       e = wrap(psi_d - psi_cmd) in (-pi, pi],
+ *       w_stop = sqrt((A dt / 2)^2 + 2 A |e|) - A dt / 2 (the speed from which
+ *                braking at A in steps of dt stops at the target),
+ *       w_goal = sign(e) min(W, w_stop, |e| / dt),
+ *       rate  += clamp(w_goal - rate, -A dt, A dt),  psi_cmd += rate dt.
+ *     With yaw_shaping = 0, psi_cmd = psi_d and the rate is 0 (the paper).
+ *     The defaults come from the Crazyflie 2.1's yaw authority (docs/controller.md):
+ *     A = 23 rad/s^2 is half of 4 k (f_max - m g / 4) / J_zz = 46.7 rad/s^2,
+ *     the yaw torque the mixer has around hover, the other half left to roll
+ *     and pitch; W = 2.5 rad/s keeps the yaw loop's lag behind a ramp,
+ *     2 k_w W / k_q (w_d = 0), at 0.25 rad, where n_e = sin(theta/2) is within
+ *     0.3 % of theta/2.
  *  5. mu_d (eq. LQR), the CLF row, then mu from the QP (sy_qp_solve). With
  *     params->safety_filter == 0 the QP is skipped: mu = mu_d clipped to the
  *     box [mu_min, mu_max] (flag FILTER_OFF, and MU_CLIPPED with status
  *     SY_CLAMPED if the clip acted); delta = max(0, a_clf . mu - b_clf).
- *  6. f_d and q_d from mu and psi_d (sy_ctl_attitude_target), the attitude
+ *  6. f_d and q_d from mu and psi_cmd (sy_ctl_attitude_target), the attitude
  *     law with w_d = 0 and wdot_d = 0 (sy_ctl_attitude), the mixer
  *     (sy_ctl_mix).
  *
@@ -72,6 +89,10 @@
 
 /* Below this horizontal range the nearest-obstacle bearing is undefined [m]. */
 #define SY_CONTROLLER_MIN_BEARING_M 1.0e-3f
+/* Longest step the yaw shaping integrates over; a longer gap counts as this [s]. */
+#define SY_YAW_SHAPING_DT_MAX_S 0.1f
+/* Bound of the shaping rate kept in the state [rad/s]. */
+#define SY_YAW_RATE_STATE_MAX 1.0e3f
 /* diag.min_h_* and diag.min_barrier_m when the obstacle set is empty. */
 #define SY_CONTROLLER_NO_OBSTACLE FLT_MAX
 
@@ -119,6 +140,11 @@ typedef struct {
                                           SY_MAX_ABS_ANGLE_RAD [rad] */
     float look_ahead_min_speed_m_s;    /* SY_YAW_LOOK_AHEAD holds below this
                                           |v_d,xy|, > 0 [m/s] */
+    int yaw_shaping;                   /* ours, not the paper's: 1: the attitude target
+                                          follows psi_cmd, psi_d shaped by the rate and
+                                          acceleration limits below; 0: psi_d itself */
+    float yaw_rate_max_rad_s;          /* shaping rate limit, (0, 100] [rad/s] */
+    float yaw_accel_max_rad_s2;        /* shaping acceleration limit, (0, 1e4] [rad/s^2] */
     sy_ctl_thrust_params_t thrust;     /* f_d = m (mu - g) and the attitude-target rule */
     sy_ctl_attitude_params_t attitude; /* k_q, k_w, J */
     sy_ctl_mixer_params_t mixer;       /* arm, thrust-to-torque, f_max */
@@ -128,6 +154,9 @@ typedef struct {
     float mu_prev_m_s2[3]; /* previous step's filtered mu, h_k is evaluated at it
                               [m/s^2] */
     float psi_prev_rad;    /* previous psi_d, (-pi, pi] [rad] */
+    float psi_cmd_rad;     /* shaped yaw of the attitude target, (-pi, pi] [rad] */
+    float yaw_rate_rad_s;  /* its rate, |.| <= yaw_rate_max_rad_s + the last step's
+                              acceleration [rad/s] */
     float t_prev_s;        /* time of the previous step, -1 before the first [s] */
     int steps;             /* completed steps, saturates at 2^30 [-] */
 } sy_controller_state_t;
@@ -155,6 +184,8 @@ typedef struct {
     int flags;                           /* sy_controller_flag_t bits */
     int perception_status;               /* sy_status_t of the yaw stage */
     float psi_d;                         /* yaw reference [rad] */
+    float psi_cmd;                       /* shaped yaw [rad] */
+    float yaw_rate;                      /* its rate [rad/s] */
     float delta;                         /* CLF slack [V/s] */
     float mu_d[3];                       /* eq. LQR [m/s^2] */
     float mu[3];                         /* filtered command [m/s^2] */
@@ -194,15 +225,17 @@ typedef struct {
 } sy_controller_diag_t;
 
 typedef struct {
-    float thrust_n;         /* collective thrust the motor forces achieve [N] */
-    float tau_n_m[3];       /* body torques the motor forces achieve [N m] */
-    float motor_force_n[4]; /* M1..M4 (control.h layout), in [0, f_max] [N] */
-    float thrust_cmd_n;     /* collective thrust before the mixer, T = |f| [N] */
-    float tau_cmd_n_m[3];   /* torques before the mixer (eq. AttitudeIO) [N m] */
-    float psi_d_rad;        /* yaw reference, (-pi, pi] [rad] */
-    float mu_m_s2[3];       /* filtered virtual acceleration [m/s^2] */
-    float mu_d_m_s2[3];     /* nominal (LQR) acceleration [m/s^2] */
-    float q_d[4];           /* desired attitude [w, x, y, z] [-] */
+    float thrust_n;           /* collective thrust the motor forces achieve [N] */
+    float tau_n_m[3];         /* body torques the motor forces achieve [N m] */
+    float motor_force_n[4];   /* M1..M4 (control.h layout), in [0, f_max] [N] */
+    float thrust_cmd_n;       /* collective thrust before the mixer, T = |f| [N] */
+    float tau_cmd_n_m[3];     /* torques before the mixer (eq. AttitudeIO) [N m] */
+    float psi_d_rad;          /* yaw reference of the method, (-pi, pi] [rad] */
+    float psi_cmd_rad;        /* yaw the attitude target uses (shaped psi_d), (-pi, pi] [rad] */
+    float yaw_rate_cmd_rad_s; /* rate of psi_cmd [rad/s] */
+    float mu_m_s2[3];         /* filtered virtual acceleration [m/s^2] */
+    float mu_d_m_s2[3];       /* nominal (LQR) acceleration [m/s^2] */
+    float q_d[4];             /* desired attitude [w, x, y, z] [-] */
     sy_controller_diag_t diag;
     int status; /* the step's return value */
 } sy_controller_output_t;
@@ -223,8 +256,8 @@ typedef struct {
  *    lateral components to the box corners, flipping sign from step to step
  *    (bang-bang) and saturating the mixer in closed loop on the simulator. */
 sy_controller_params_t sy_controller_params_default(void);
-/* mu_prev = 0 (hover), psi_prev = psi0_rad wrapped to (-pi, pi], t_prev = -1,
- * steps = 0. SY_ERR_NULL, SY_ERR_NONFINITE, SY_ERR_RANGE (|psi0| >
+/* mu_prev = 0 (hover), psi_prev = psi_cmd = psi0_rad wrapped to (-pi, pi],
+ * yaw rate 0, t_prev = -1, steps = 0. SY_ERR_NULL, SY_ERR_NONFINITE, SY_ERR_RANGE (|psi0| >
  * SY_MAX_ABS_ANGLE_RAD). */
 sy_status_t sy_controller_state_init(sy_controller_state_t *state, float psi0_rad);
 /* One step (order and status rules above). Errors: SY_ERR_NULL,
