@@ -97,7 +97,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         init = 1;
     }
     params = defaults;
-    params.yaw_method = fz_u8(&f) % 4;
+    params.yaw_method = fz_u8(&f) % 5;
     params.safety_filter = (fz_u8(&f) % 5) != 0;
     (void)sy_controller_state_init(&state, fz_float(&f, 3.0f));
     state.mu_prev_m_s2[0] = fz_float(&f, 5.0f);
@@ -198,6 +198,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         !(fabsf(out.yaw_rate_cmd_rad_s) <=
           fmaxf(fabsf(state_before.yaw_rate_rad_s), params.yaw_rate_max_rad_s) * 1.0001f)) {
         fz_fail();
+    }
+    for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) { /* confidences stay in [0, 1] */
+        if (!(state.explore_clear[j] >= 0.0f && state.explore_clear[j] <= 1.0f)) {
+            fz_fail();
+        }
     }
     if (!finite_n(state.mu_prev_m_s2, 3) || !isfinite(state.psi_prev_rad) ||
         state.psi_prev_rad != out.psi_d_rad || state.t_prev_s != in.t_s ||

@@ -270,6 +270,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             in.h[k] = fz_float(&f, 30.0f);
             in.tau_s[k] = fz_float(&f, 5.0f);
         }
+        in.explore = (int)(fz_u8(&f) % 3); /* 2: rejected */
+        for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+            in.explore_h[j] = fz_float(&f, 2.0f);
+        }
         const float psi_prev = fz_float(&f, 60.0f);
         s = sy_perception_step(&params, &in, psi_prev, &work, &yaw);
         check_yaw(s, &yaw, &yaw_before);

@@ -104,6 +104,18 @@ def test_obstacles_cli_and_missing_app(capsys) -> None:
         argv = ["obstacles", "--uri", fake.uri, "--scenario", "infinity", "--duration", "0.5"]
         assert main([*argv, "--select-controller"]) == 0
         assert "frames" in capsys.readouterr().out
+    with FakeCrazyflie() as fake:  # the method by its study name, set before streaming
+        argv = ["obstacles", "--uri", fake.uri, "--scenario", "sine", "--duration", "0.3"]
+        assert (
+            main([*argv, "--method", "safety-aware-explore", "--set", "obstacles.speed_m_s=0.7"])
+            == 0
+        )
+        out = capsys.readouterr().out
+        assert "syYaw.method = 4" in out and "syYaw.exploreV = 0.7" in out
+        with connect(fake.uri, timeout_s=15) as cf:
+            assert int(cf.param.get_value("syYaw.method")) == 4
+            assert float(cf.param.get_value("syYaw.exploreV")) == pytest.approx(0.7)
+            assert float(cf.param.get_value("syYaw.exploreR")) == pytest.approx(0.1)
     with FakeCrazyflie(with_app=False) as fake:
         argv = ["obstacles", "--uri", fake.uri, "--scenario", "infinity", "--duration", "0.5"]
         assert main(argv) == 1

@@ -89,7 +89,7 @@ def test_plot_command_writes_the_figures(tmp_path, capsys):
 
     argv = ["montecarlo", "--profile", "sine", "--flights", "2", "--jobs", "1"]
     argv += ["--duration", "2.0", "--out", str(tmp_path), "--no-progress"]
-    for method in ("safety-aware", "look-ahead"):
+    for method in ("safety-aware", "look-ahead", "safety-aware-explore"):
         assert main([*argv, "--method", method]) == 0
     capsys.readouterr()
     assert main(["plot", str(tmp_path)]) == 0
@@ -101,8 +101,14 @@ def test_plot_command_writes_the_figures(tmp_path, capsys):
             assert im.format == "PNG" and im.size[0] > 300 and im.size[1] > 200
     rows = json.loads((tmp_path / "mcnemar.json").read_text())
     assert {r["outcome"] for r in rows} == {"collision_free", "safe"}
+    # the paper's method and ours against the best heuristic, ours against the paper's
+    assert {(r["method"], r["heuristic"]) for r in rows} == {
+        ("safety-aware", "look-ahead"),
+        ("safety-aware-explore", "look-ahead"),
+        ("safety-aware-explore", "safety-aware"),
+    }
     for r in rows:
-        assert r["profile"] == "sine" and r["heuristic"] == "look-ahead" and r["pairs"] == 2
+        assert r["profile"] == "sine" and r["pairs"] == 2
         assert r["both"] + r["ours_only"] + r["heuristic_only"] + r["neither"] == 2
         assert r["p_value"] == mcnemar_exact(r["ours_only"], r["heuristic_only"])
         assert math.isclose(r["difference"], r["rate_ours"] - r["rate_heuristic"])
@@ -149,6 +155,24 @@ def test_animate_writes_a_gif_with_the_expected_frames(tmp_path, capsys):
     assert ".gif or .mp4" in capsys.readouterr().err
     assert main([*argv, "--fps", "0", "--out", str(out)]) == 2
     assert "fps must be in (0, 60]" in capsys.readouterr().err
+
+
+def test_animate_draws_the_exploration_term(tmp_path):
+    """safety-aware-explore's frames carry E(theta): the recorded perception input has its
+    20 values, and the drawn line spans the ring."""
+    from safeyaw.animate import render
+    from safeyaw.sim.closed_loop import FlightOptions, run_flight
+    from safeyaw.sim.scenario import load_scenario
+
+    sc = load_scenario("infinity")
+    res = run_flight(
+        sc, 0, "safety-aware-explore", options=FlightOptions(record=True, duration_s=0.4)
+    )
+    explore = [p[4] for p in res.trace["perception"]]
+    assert all(len(e) == 20 for e in explore) and max(e.max() for e in explore) > 0
+    plain = run_flight(sc, 0, "safety-aware", options=FlightOptions(record=True, duration_s=0.1))
+    assert all(len(p[4]) == 0 for p in plain.trace["perception"])
+    assert render(sc, res, "safety-aware-explore", tmp_path / "e.gif", fps=5.0) == 3
 
 
 def test_frame_ticks_sample_every_period():

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from safeyaw.reference.explore import explore_density
 from safeyaw.sim.closed_loop import (
     METHODS,
     FlightOptions,
@@ -74,7 +75,7 @@ def _density(scenario: Scenario, method: str, perception, rr, tt) -> np.ndarray:
     import safeyaw.core as core
     from safeyaw.params import PointsOfInterest
 
-    r, theta, h, tau = perception
+    r, theta, h, tau = perception[:4]
     if len(r) == 0:
         return np.zeros(rr.shape)
     p = controller_params(scenario, method).perception
@@ -169,12 +170,14 @@ def render(
     axp.tick_params(labelsize=6)
     (wedge_p,) = axp.plot([], [], color="gold", lw=1.5)
     (psi_p,) = axp.plot([], [], color="C3", lw=1.0)
+    (explore_p,) = axp.plot([], [], color="cyan", lw=1.0)
+    bearings_rad = np.linspace(-math.pi, math.pi, 181)
 
     def draw(k: int) -> None:
         flown.set_data(r[: k + 1, 0], r[: k + 1, 1])
         for i, (disc, ring) in enumerate(zip(discs, rings, strict=True)):
             disc.center = ring.center = tuple(obs[k, i, :2])
-        rng_k, th_k, _, _ = tr["perception"][k]
+        rng_k, th_k, _, _, explore = tr["perception"][k]
         tracked.set_data(r[k, 0] + rng_k * np.cos(th_k), r[k, 1] + rng_k * np.sin(th_k))
         uav.center = tuple(r[k, :2])
         fov.set_center(tuple(r[k, :2]))
@@ -188,6 +191,11 @@ def render(
         arc = np.linspace(yaw[k] - sigma, yaw[k] + sigma, 30)
         wedge_p.set_data(np.r_[yaw[k], arc, yaw[k]], np.r_[0.0, np.full(30, rho), 0.0])
         psi_p.set_data([psi_d[k], psi_d[k]], [0.0, rho])
+        if len(explore):  # safety-aware-explore: E(theta), scaled to the range, in cyan
+            e_th, _ = explore_density(bearings_rad, explore)
+            scale = max(float(np.max(explore)), 1e-12)
+            explore_p.set_data(bearings_rad, rho * np.asarray(e_th) / scale)
+            axp.set_title(f"risk density Phi, exploration E (cyan, max {scale:.2g})", fontsize=8)
         title.set_text(
             f"{scenario.name}, {method}: t = {t[k]:5.2f} s, {len(rng_k)} track(s), "
             f"yaw {math.degrees(yaw[k]):6.1f} deg"

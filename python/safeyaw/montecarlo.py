@@ -329,7 +329,7 @@ def format_table(summary: dict[str, dict[str, Any]], title: str = "") -> str:
 
     lines = [title] if title else []
     head = (
-        f"{'method':<13} {'n':>4}  {'collision-free (95 % CI)':<26} {'safe (95 % CI)':<26} "
+        f"{'method':<20} {'n':>4}  {'collision-free (95 % CI)':<26} {'safe (95 % CI)':<26} "
         f"{'threat':>6} {'clear.':>7} {'in view':>7} {'QP inf.':>7} {'s/flight':>8} {'crashes':>7}"
     )
     lines += [head, "-" * len(head)]
@@ -337,7 +337,7 @@ def format_table(summary: dict[str, dict[str, Any]], title: str = "") -> str:
         clear = s["median_min_clearance_m"]
         view = s["median_riskiest_in_view_share"]
         lines.append(
-            f"{m:<13} {s['flights']:>4}  {pct(s['collision_free']):<26} {pct(s['safe']):<26} "
+            f"{m:<20} {s['flights']:>4}  {pct(s['collision_free']):<26} {pct(s['safe']):<26} "
             f"{100 * (s['threat']['rate'] or 0):5.0f}% "
             f"{'-' if clear is None else f'{clear:7.3f}':>7} "
             f"{'-' if view is None else f'{100 * view:6.1f}%':>7} "

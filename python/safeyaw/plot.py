@@ -40,8 +40,10 @@ from safeyaw.sim.scenario import Scenario, scenario_from_dict
 
 __all__ = ["add_parser", "best_heuristic", "example_flight", "mcnemar_table", "plot_study"]
 
-OURS = "safety-aware"
-HEURISTICS = [m for m in METHODS if m != OURS]
+#: The paper's method (reproduced as written) and ours beside it.
+PAPER_METHOD = "safety-aware"
+OURS = "safety-aware-explore"
+HEURISTICS = [m for m in METHODS if m not in (PAPER_METHOD, OURS)]
 OUTCOMES = ("collision_free", "safe")
 #: The paper's safety-aware rates (Section IV): {profile: {outcome: rate}}.
 PAPER_RATES = {"infinity": {"collision_free": 0.96, "safe": 0.89}, "sine": {"collision_free": 0.88}}
@@ -55,61 +57,75 @@ def best_heuristic(summary: dict[str, dict[str, Any]], outcome: str) -> str | No
     return max(cands, key=lambda m: (summary[m][outcome]["count"], -HEURISTICS.index(m)))
 
 
-def mcnemar_table(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """Exact McNemar test of safety-aware against the best heuristic, per profile and outcome.
+def _comparisons(summary: dict[str, Any], outcome: str) -> list[tuple[str, str]]:
+    """(method, against) pairs: the paper's method and ours against the best heuristic,
+    and ours against the paper's method, as far as the run has them."""
+    heur = best_heuristic(summary, outcome)
+    pairs = [(m, heur) for m in (PAPER_METHOD, OURS) if m in summary and heur is not None]
+    if OURS in summary and PAPER_METHOD in summary:
+        pairs.append((OURS, PAPER_METHOD))
+    return pairs
 
-    Each row: profile, outcome, heuristic, pairs, the 2 x 2 counts (``ours_only`` = b,
-    ``heuristic_only`` = c), both rates, their difference and the two-sided p-value.
-    Profiles without safety-aware or without a heuristic are skipped.
+
+def mcnemar_table(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Exact McNemar tests per profile and outcome: safety-aware (the paper's) and
+    safety-aware-explore (ours) against the best heuristic, and ours against the paper's.
+
+    Each row: profile, outcome, method, heuristic (the method it is compared with: the best
+    heuristic or safety-aware), pairs, the 2 x 2 counts (``ours_only`` = b, flights only
+    ``method`` passed; ``heuristic_only`` = c), both rates, their difference and the
+    two-sided p-value. Methods the run lacks are skipped.
     """
     rows = []
     for prof, doc in results.items():
-        if OURS not in doc["summary"]:
-            continue
         for outcome in OUTCOMES:
-            heur = best_heuristic(doc["summary"], outcome)
-            if heur is None:
-                continue
-            t = paired_counts(doc["flights"], OURS, heur, outcome)
-            n = t["pairs"]
-            ours = (t["both"] + t["a_only"]) / n if n else math.nan
-            theirs = (t["both"] + t["b_only"]) / n if n else math.nan
-            rows.append(
-                {
-                    "profile": prof,
-                    "outcome": outcome,
-                    "heuristic": heur,
-                    "pairs": n,
-                    "both": t["both"],
-                    "ours_only": t["a_only"],
-                    "heuristic_only": t["b_only"],
-                    "neither": t["neither"],
-                    "rate_ours": ours,
-                    "rate_heuristic": theirs,
-                    "difference": ours - theirs,
-                    "p_value": mcnemar_exact(t["a_only"], t["b_only"]),
-                }
-            )
+            for method, heur in _comparisons(doc["summary"], outcome):
+                t = paired_counts(doc["flights"], method, heur, outcome)
+                n = t["pairs"]
+                ours = (t["both"] + t["a_only"]) / n if n else math.nan
+                theirs = (t["both"] + t["b_only"]) / n if n else math.nan
+                rows.append(
+                    {
+                        "profile": prof,
+                        "outcome": outcome,
+                        "method": method,
+                        "heuristic": heur,
+                        "pairs": n,
+                        "both": t["both"],
+                        "ours_only": t["a_only"],
+                        "heuristic_only": t["b_only"],
+                        "neither": t["neither"],
+                        "rate_ours": ours,
+                        "rate_heuristic": theirs,
+                        "difference": ours - theirs,
+                        "p_value": mcnemar_exact(t["a_only"], t["b_only"]),
+                    }
+                )
     return rows
 
 
 def format_mcnemar(rows: list[dict[str, Any]]) -> str:
     """Text table of :func:`mcnemar_table`."""
     head = (
-        f"{'profile':<9} {'outcome':<15} {'vs heuristic':<12} {'pairs':>5} {'ours':>6} "
+        f"{'profile':<9} {'outcome':<15} {'method':<20} {'vs':<12} {'pairs':>5} {'rate':>6} "
         f"{'theirs':>6} {'diff':>7} {'b':>4} {'c':>4} {'p (exact)':>10}"
     )
-    lines = ["McNemar (exact binomial, two-sided): safety-aware vs the best heuristic", head]
+    lines = [
+        "McNemar (exact binomial, two-sided): safety-aware (the paper's) and "
+        "safety-aware-explore (ours) vs the best heuristic, ours vs the paper's",
+        head,
+    ]
     lines.append("-" * len(head))
     for r in rows:
         lines.append(
-            f"{r['profile']:<9} {r['outcome']:<15} {r['heuristic']:<12} {r['pairs']:>5} "
+            f"{r['profile']:<9} {r['outcome']:<15} {r['method']:<20} {r['heuristic']:<12} "
+            f"{r['pairs']:>5} "
             f"{100 * r['rate_ours']:5.1f}% {100 * r['rate_heuristic']:5.1f}% "
             f"{100 * r['difference']:+6.1f}% {r['ours_only']:>4} {r['heuristic_only']:>4} "
             f"{r['p_value']:>10.3g}"
         )
     lines.append(
-        "b = flights only safety-aware passed, c = flights only the heuristic passed; "
+        "b = flights only the method passed, c = flights only the one it is compared with; "
         "p = min(1, 2 P[Bin(b + c, 1/2) <= min(b, c)])."
     )
     return "\n".join(lines)
@@ -127,19 +143,21 @@ def _scenario_and_options(doc: dict[str, Any]) -> tuple[Scenario, FlightOptions]
 
 
 def example_flight(doc: dict[str, Any], outcome: str = "collision_free") -> int:
-    """The flight to show: the first where safety-aware passed ``outcome`` and the best
-    heuristic failed it, else the first where they differ, else flight 0."""
+    """The flight to show: the first where safety-aware-explore (or, without it in the
+    run, safety-aware) passed ``outcome`` and the best heuristic failed it, else the first
+    where they differ, else flight 0."""
     heur = best_heuristic(doc["summary"], outcome)
-    if OURS not in doc["summary"] or heur is None:
+    ours = OURS if OURS in doc["summary"] else PAPER_METHOD
+    if ours not in doc["summary"] or heur is None:
         return 0
     res = {}
     for r in doc["flights"]:
-        if r["method"] in (OURS, heur) and r.get("metrics") is not None:
+        if r["method"] in (ours, heur) and r.get("metrics") is not None:
             res.setdefault(r["flight"], {})[r["method"]] = bool(r["metrics"][outcome])
     pairs = sorted(i for i, v in res.items() if len(v) == 2)
     for want in ((True, False), None):
         for i in pairs:
-            a, b = res[i][OURS], res[i][heur]
+            a, b = res[i][ours], res[i][heur]
             if (want is None and a != b) or (a, b) == want:
                 return i
     return pairs[0] if pairs else 0
@@ -256,7 +274,7 @@ def _example_figures(prof: str, doc: dict[str, Any], out: Path, flight: int | No
     import matplotlib.pyplot as plt
 
     heur = best_heuristic(doc["summary"], "collision_free")
-    methods = [m for m in (OURS, heur) if m is not None and m in doc["summary"]]
+    methods = [m for m in (PAPER_METHOD, OURS, heur) if m is not None and m in doc["summary"]]
     if not methods:
         return []
     flight = example_flight(doc) if flight is None else flight
@@ -353,9 +371,9 @@ def _success_figure(results: dict[str, dict[str, Any]], path: Path) -> None:
                 label=label,
             )
             paper = PAPER_RATES.get(prof, {}).get(outcome)
-            if paper is not None and OURS in methods:
+            if paper is not None and PAPER_METHOD in methods:
                 ax.plot(
-                    methods.index(OURS) + (j - 0.5) * 0.38,
+                    methods.index(PAPER_METHOD) + (j - 0.5) * 0.38,
                     100 * paper,
                     "k*",
                     ms=9,

@@ -659,7 +659,7 @@ void appMain(void)
 
 /* Yaw reference (safety-aware perception, Section III) and its baselines. */
 PARAM_GROUP_START(syYaw)
-/** @brief yaw method: 0 safety-aware, 1 fixed, 2 look-ahead, 3 nearest */
+/** @brief yaw method: 0 safety-aware, 1 fixed, 2 look-ahead, 3 nearest, 4 safety-aware-explore */
 PARAM_ADD(PARAM_INT32, method, &g_ctl.user.yaw_method)
 /** @brief alpha_obs: nominal risk peak height [density units] */
 PARAM_ADD(PARAM_FLOAT, alphaObs, &g_ctl.user.perception.alpha_obs)
@@ -695,6 +695,10 @@ PARAM_ADD(PARAM_INT32, shape, &g_ctl.user.yaw_shaping)
 PARAM_ADD(PARAM_FLOAT, rateMax, &g_ctl.user.yaw_rate_max_rad_s)
 /** @brief yaw shaping acceleration limit, (0, 1e4] [rad/s^2] */
 PARAM_ADD(PARAM_FLOAT, accMax, &g_ctl.user.yaw_accel_max_rad_s2)
+/** @brief method 4 (ours): speed bound of obstacles not yet seen, [0, 100] [m/s] */
+PARAM_ADD(PARAM_FLOAT, exploreV, &g_ctl.user.explore_speed_m_s)
+/** @brief method 4 (ours): radius of such an obstacle, [0, 10] [m] */
+PARAM_ADD(PARAM_FLOAT, exploreR, &g_ctl.user.explore_radius_m)
 PARAM_GROUP_STOP(syYaw)
 
 /* Safety filter: CBF rows and the CLF-CBF-QP (eq. QPFilter). */

@@ -16,6 +16,10 @@
 #include "fastmath.h"
 #include "safety_internal.h"
 #include "safeyaw/vec3.h"
+#include "trig_table.h"
+
+_Static_assert(SY_TRIG_TABLE_SIZE % SY_EXPLORE_BEARINGS == 0,
+               "exploration bearings must fall on the trig table");
 
 #if defined(__GNUC__)
 #define SY_CTRL_NOINLINE __attribute__((noinline))
@@ -93,9 +97,10 @@ sy_controller_params_t sy_controller_params_default(void)
     p.fixed_yaw_rad = 0.0f;                        /* [rad] */
     p.look_ahead_min_speed_m_s = 0.05f;            /* [m/s] chosen here */
     p.yaw_shaping = 1;                             /* ours: on (controller.h 4b) */
-    p.yaw_rate_max_rad_s = 2.5f; /* [rad/s] ramp lag 2 k_w W / k_q = 0.25 rad (controller.h) */
-    p.yaw_accel_max_rad_s2 =
-        23.0f; /* [rad/s^2] half the yaw torque at hover / J_zz (controller.h) */
+    p.yaw_rate_max_rad_s = 2.5f;    /* [rad/s] ramp lag 2 k_w W / k_q = 0.25 rad (controller.h) */
+    p.yaw_accel_max_rad_s2 = 23.0f; /* [rad/s^2] half the hover yaw torque / J_zz */
+    p.explore_speed_m_s = 0.5f;     /* [m/s] walking pace, the study's obstacles (perception.md) */
+    p.explore_radius_m = 0.1f;      /* [m] the paper's obstacle radius (Sec. IV) */
     p.thrust = sy_ctl_thrust_params_default();     /* control.h */
     p.attitude = sy_ctl_attitude_params_default(); /* control.h */
     p.mixer = sy_ctl_mixer_params_default();       /* control.h */
@@ -119,6 +124,9 @@ sy_status_t sy_controller_state_init(sy_controller_state_t *state, float psi0_ra
     state->psi_prev_rad = sy_ctrl_wrap(psi0_rad);
     state->psi_cmd_rad = state->psi_prev_rad;
     state->yaw_rate_rad_s = 0.0f;
+    for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+        state->explore_clear[j] = 0.0f; /* nothing seen yet */
+    }
     state->t_prev_s = -1.0f;
     state->steps = 0;
     return SY_OK;
@@ -165,12 +173,14 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
               sy_nan_unless_finite(p->fixed_yaw_rad) +
               sy_nan_unless_finite(p->look_ahead_min_speed_m_s) +
               sy_nan_unless_finite(p->yaw_rate_max_rad_s) +
-              sy_nan_unless_finite(p->yaw_accel_max_rad_s2) + sy_ctrl_nan3(p->mu_min_m_s2) +
+              sy_nan_unless_finite(p->yaw_accel_max_rad_s2) +
+              sy_nan_unless_finite(p->explore_speed_m_s) +
+              sy_nan_unless_finite(p->explore_radius_m) + sy_ctrl_nan3(p->mu_min_m_s2) +
               sy_ctrl_nan3(p->mu_max_m_s2) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
-    if (p->yaw_method < SY_YAW_SAFETY_AWARE || p->yaw_method > SY_YAW_NEAREST ||
+    if (p->yaw_method < SY_YAW_SAFETY_AWARE || p->yaw_method > SY_YAW_SAFETY_EXPLORE ||
         (p->safety_filter != 0 && p->safety_filter != 1) ||
         (p->yaw_shaping != 0 && p->yaw_shaping != 1)) {
         return SY_ERR_RANGE;
@@ -182,7 +192,9 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
         !(fabsf(p->fixed_yaw_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f) ||
         !(p->yaw_rate_max_rad_s > 0.0f && p->yaw_rate_max_rad_s <= 100.0f) ||
-        !(p->yaw_accel_max_rad_s2 > 0.0f && p->yaw_accel_max_rad_s2 <= 1.0e4f)) {
+        !(p->yaw_accel_max_rad_s2 > 0.0f && p->yaw_accel_max_rad_s2 <= 1.0e4f) ||
+        !(p->explore_speed_m_s >= 0.0f && p->explore_speed_m_s <= 100.0f) ||
+        !(p->explore_radius_m >= 0.0f && p->explore_radius_m <= 10.0f)) {
         return SY_ERR_RANGE;
     }
     /* The box is checked here too: the filter-off path does not call the QP.
@@ -208,6 +220,20 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
               (state->t_prev_s - state->t_prev_s) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
+    }
+    {
+        float nan = 0.0f;
+        int bad = 0;
+        for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+            nan += state->explore_clear[j] - state->explore_clear[j];
+            bad |= !(state->explore_clear[j] >= 0.0f && state->explore_clear[j] <= 1.0f);
+        }
+        if (!(nan == 0.0f)) {
+            return SY_ERR_NONFINITE;
+        }
+        if (bad) {
+            return SY_ERR_RANGE;
+        }
     }
     if (!(fabsf(state->psi_prev_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(fabsf(state->psi_cmd_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
@@ -292,6 +318,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
     cbf.zeta = p->cbf_zeta;
     cbf.omega_n_rad_s = p->cbf_omega_n_rad_s;
     pin->count = set->count;
+    pin->explore = p->yaw_method == SY_YAW_SAFETY_EXPLORE;
     qp->n_cbf = set->count;
     for (k = 0; k < set->count; k++) {
         const float dx = set->position_m[k][0] - r[0];
@@ -345,6 +372,56 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
 }
 
 /* ------------------------------------------------------------- stage 4: yaw */
+
+/* Step 3b (controller.h): the clear-bearing confidences c_j and the
+ * exploration values e_j. The perception parameters are checked by the search
+ * that follows; a bad rho or sigma there fails the step before anything of
+ * this stage is committed. */
+static SY_CTRL_NOINLINE void sy_ctrl_explore(const sy_controller_params_t *p,
+                                             const sy_controller_state_t *state,
+                                             sy_controller_work_t *work,
+                                             const sy_controller_input_t *in)
+{
+    const sy_perception_params_t *pp = &p->perception;
+    const float rho = pp->sensor.range_m, sigma = pp->sensor.half_fov_rad;
+    const float w = p->cbf_omega_n_rad_s, zeta_w2 = 2.0f * p->cbf_zeta * p->cbf_omega_n_rad_s;
+    const float v_o = p->explore_speed_m_s;
+    const float radius = p->safety_factor * (p->explore_radius_m + p->uav_radius_m);
+    const float vx = in->v_m_s[0], vy = in->v_m_s[1], vz = in->v_m_s[2];
+    const float mx = state->mu_prev_m_s2[0], my = state->mu_prev_m_s2[1];
+    const float inv_rho = 1.0f / rho;
+    const float base =
+        w * w * (rho - radius) - zeta_w2 * v_o + (vx * vx + vy * vy + vz * vz) * inv_rho;
+    const float qw = in->q[0], qx = in->q[1], qy = in->q[2], qz = in->q[3];
+    /* body x's heading; |q|^2 cancels in the ratio */
+    const float yaw =
+        sy_atan2_fast(2.0f * (qw * qz + qx * qy), qw * qw + qx * qx - qy * qy - qz * qz);
+    const float dt =
+        state->t_prev_s >= 0.0f && in->t_s > state->t_prev_s ? in->t_s - state->t_prev_s : 0.0f;
+    /* the seen disc and the obstacles move apart at most at v_o + |v_xy| */
+    const float decay = sy_exp_fast(-dt * (v_o + sqrtf(vx * vx + vy * vy)) * inv_rho);
+    /* alpha_obs (pi / beta_obs) ln((1 + sqrt(1 + 4 beta rho^2)) / 2) / (2 sigma) */
+    const float root = sqrtf(1.0f + 4.0f * pp->beta_obs * rho * rho);
+    const float scale = pp->alpha_obs * (SY_PI / pp->beta_obs) *
+                        sy_log1p_fast(0.5f * (root - 1.0f)) / (2.0f * sigma);
+    const int stride = SY_TRIG_TABLE_SIZE / SY_EXPLORE_BEARINGS;
+
+    for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+        const float *u = sy_trig_table[(SY_TRIG_TABLE_SIZE / 2 + j * stride) % SY_TRIG_TABLE_SIZE];
+        const float theta = -SY_PI + (float)j * (SY_TWO_PI / (float)SY_EXPLORE_BEARINGS);
+        float off = theta - yaw;
+        off = off > SY_PI ? off - SY_TWO_PI : off;
+        off = off <= -SY_PI ? off + SY_TWO_PI : off;
+        const float clear = fabsf(off) <= sigma ? 1.0f : state->explore_clear[j] * decay;
+        const float vu = vx * u[0] + vy * u[1];
+        const float h = base - zeta_w2 * vu - vu * vu * inv_rho - (mx * u[0] + my * u[1]);
+        float x = -pp->gamma * h;
+        x = x < SY_RISK_EXP_MAX ? x : SY_RISK_EXP_MAX;
+        work->explore_clear[j] = clear;
+        work->perception_in.explore_h[j] = (1.0f - clear) * scale * sy_exp_fast(x);
+    }
+    work->flags |= SY_CONTROLLER_EXPLORED;
+}
 
 /* The safety-aware search alone: the deepest call chain of the step, kept in
  * a stage of its own with a minimal frame. */
@@ -615,6 +692,11 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
     state->psi_prev_rad = work->psi_d;
     state->psi_cmd_rad = work->psi_cmd;
     state->yaw_rate_rad_s = work->yaw_rate;
+    if ((work->flags & SY_CONTROLLER_EXPLORED) != 0) {
+        for (i = 0; i < SY_EXPLORE_BEARINGS; i++) {
+            state->explore_clear[i] = work->explore_clear[i];
+        }
+    }
     state->t_prev_s = in->t_s;
     if (state->steps < SY_CTRL_STEPS_MAX) {
         state->steps++;
@@ -639,7 +721,9 @@ SY_ALWAYS_INLINE int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
 static SY_CTRL_NOINLINE int sy_ctrl_yaw_done(const sy_controller_params_t *params,
                                              sy_controller_work_t *work, sy_status_t s)
 {
-    if (params->yaw_method == SY_YAW_SAFETY_AWARE && s >= 0) {
+    if ((params->yaw_method == SY_YAW_SAFETY_AWARE ||
+         params->yaw_method == SY_YAW_SAFETY_EXPLORE) &&
+        s >= 0) {
         /* Defensive: a non-finite or out-of-range yaw from the search is an
          * error here, never wrapped (the wrap would be undefined) or flown. */
         if (!(sy_nan_unless_finite(work->yaw.psi_d_rad) +
@@ -680,8 +764,11 @@ sy_status_t sy_controller_step(const sy_controller_params_t *params, sy_controll
     work->flags = 0;
     work->status = SY_OK;
     if (sy_ctrl_fold(work, sy_ctrl_rows(params, state, work, in)) ||
+        (params->yaw_method == SY_YAW_SAFETY_EXPLORE ? (sy_ctrl_explore(params, state, work, in), 0)
+                                                     : 0) ||
         sy_ctrl_yaw_done(params, work,
-                         params->yaw_method == SY_YAW_SAFETY_AWARE
+                         params->yaw_method == SY_YAW_SAFETY_AWARE ||
+                                 params->yaw_method == SY_YAW_SAFETY_EXPLORE
                              ? sy_ctrl_perceive(params, state->psi_prev_rad, work)
                              : sy_ctrl_yaw(params, state, work, in)) ||
         (sy_ctrl_shape_yaw(params, state, work, in->t_s), 0) ||

@@ -863,6 +863,99 @@ SY_INLINE void sample_point(const h_terms_t *t, float *h, float *dh, int m, int 
     }
 }
 
+/* ------------------------------------------------------- exploration term */
+
+/* e_j finite and in [0, SY_EXPLORE_MAX]. */
+static SY_NOINLINE sy_status_t check_explore(const float *explore_h)
+{
+    float sum = 0.0f;
+    int bad = 0;
+    for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+        sum += explore_h[j] - explore_h[j];
+        bad |= !(explore_h[j] >= 0.0f && explore_h[j] <= SY_EXPLORE_MAX);
+    }
+    if (!(sum == 0.0f)) {
+        return SY_ERR_NONFINITE;
+    }
+    return bad ? SY_ERR_RANGE : SY_OK;
+}
+
+/* E and dE/dtheta at x = (theta + pi) / Delta bearings from -pi, x in [0, J). */
+SY_INLINE void explore_at(const float *e, float x, float *value, float *slope)
+{
+    int j = (int)x;
+    j = j < SY_EXPLORE_BEARINGS ? j : SY_EXPLORE_BEARINGS - 1;
+    const float f = x - (float)j;
+    const int next = (j + 1 < SY_EXPLORE_BEARINGS) ? j + 1 : 0;
+    const float d = e[next] - e[j];
+    *value = e[j] + d * (f * f * (3.0f - 2.0f * f));
+    *slope = d * (6.0f * f * (1.0f - f)) * ((float)SY_EXPLORE_BEARINGS / SY_TWO_PI);
+}
+
+sy_status_t sy_explore_density(const float *explore_h, const float *theta_rad, int n, float *e,
+                               float *de_dtheta)
+{
+    if (!explore_h || (n > 0 && (!theta_rad || !e))) {
+        return SY_ERR_NULL;
+    }
+    if (n < 0) {
+        return SY_ERR_COUNT;
+    }
+    sy_status_t status = check_explore(explore_h);
+    if (status == SY_OK) {
+        status = check_array(theta_rad, n, -SY_MAX_ABS_ANGLE_RAD, SY_MAX_ABS_ANGLE_RAD);
+    }
+    if (status != SY_OK) {
+        return status;
+    }
+    for (int i = 0; i < n; i++) {
+        float x = (sy_wrap_pi(theta_rad[i]) + SY_PI) * ((float)SY_EXPLORE_BEARINGS / SY_TWO_PI);
+        x = x < 0.0f ? 0.0f : x;
+        float value, slope;
+        explore_at(explore_h, x, &value, &slope);
+        e[i] = value;
+        if (de_dtheta) {
+            de_dtheta[i] = slope;
+        }
+    }
+    return SY_OK;
+}
+
+static void periodic_copies(sy_perception_work_t *work);
+
+/* Add E to the H samples of the grid's M nodes, then renew their periodic copies. */
+static SY_NOINLINE void add_explore(sy_perception_work_t *work)
+{
+    const float *e = work->explore_h;
+    const int m = work->grid_nodes;
+    const float per_node = (float)SY_EXPLORE_BEARINGS / (float)m; /* bearings per node */
+    for (int i = 0; i < m; i++) {
+        float value, slope;
+        explore_at(e, (float)i * per_node, &value, &slope);
+        work->h[i] += value;
+        work->dh[i] += slope;
+    }
+    periodic_copies(work);
+}
+
+static void periodic_copies(sy_perception_work_t *work)
+{
+    const int m = work->grid_nodes;
+    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
+     * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
+     * (one more for rounding); window_dot4 reads 3 nodes past the window. sigma < pi
+     * keeps spans below M, so at most M + 5 copies (the arrays' 2 SY_MAX_GRID + 5). */
+    const float spans = 2.0f * work->half_fov_rad / work->step_rad;
+    const int copies = (spans < (float)m) ? (int)spans + 6 : m + 5;
+    const int once = (copies < m) ? copies : m;
+    memcpy(work->h + m, work->h, (size_t)once * sizeof work->h[0]);
+    memcpy(work->dh + m, work->dh, (size_t)once * sizeof work->dh[0]);
+    for (int j = m; j < copies; j++) { /* windows wider than the turn */
+        work->h[m + j] = work->h[j - m];
+        work->dh[m + j] = work->dh[j - m];
+    }
+}
+
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
                                  const sy_search_t *search, sy_perception_work_t *work)
 {
@@ -912,20 +1005,26 @@ sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *senso
         memset(work->h, 0, (size_t)m * sizeof work->h[0]);
         memset(work->dh, 0, (size_t)m * sizeof work->dh[0]);
     }
-    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
-     * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
-     * (one more for rounding); window_dot4 reads 3 nodes past the window. sigma < pi
-     * keeps spans below M, so at most M + 5 copies (the arrays' 2 SY_MAX_GRID + 5). */
-    const float spans = 2.0f * work->half_fov_rad / work->step_rad;
-    const int copies = (spans < (float)m) ? (int)spans + 6 : m + 5;
-    const int once = (copies < m) ? copies : m;
-    memcpy(work->h + m, work->h, (size_t)once * sizeof work->h[0]);
-    memcpy(work->dh + m, work->dh, (size_t)once * sizeof work->dh[0]);
-    for (int j = m; j < copies; j++) { /* windows wider than the turn */
-        work->h[m + j] = work->h[j - m];
-        work->dh[m + j] = work->dh[j - m];
-    }
+    periodic_copies(work);
     return SY_OK;
+}
+
+sy_status_t sy_objective_prepare_explore(const sy_pois_t *pois, const sy_sensor_t *sensor,
+                                         const sy_search_t *search, const float *explore_h,
+                                         sy_perception_work_t *work)
+{
+    if (!explore_h) {
+        return SY_ERR_NULL;
+    }
+    sy_status_t status = check_explore(explore_h);
+    if (status == SY_OK) {
+        status = sy_objective_prepare(pois, sensor, search, work);
+    }
+    if (status == SY_OK) {
+        work->explore_h = explore_h;
+        add_explore(work);
+    }
+    return status;
 }
 
 sy_status_t sy_objective_eval(sy_perception_work_t *work, const float *psi_rad, int n, float *gamma)
@@ -1246,16 +1345,18 @@ static SY_NOINLINE void search_yaw(sy_perception_work_t *work, const sy_search_t
     result->evaluations = g.evaluations;
 }
 
-/* sy_desired_yaw, inline in sy_perception_step too: one frame fewer on the deepest chain. */
+/* sy_desired_yaw, inline in sy_perception_step too: one frame fewer on the deepest chain.
+ * explore: the exploration values, or NULL (the paper's objective). */
 SY_INLINE sy_status_t desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
-                                  const sy_search_t *search, float psi_prev_rad,
-                                  sy_perception_work_t *work, sy_yaw_result_t *result)
+                                  const sy_search_t *search, const float *explore,
+                                  float psi_prev_rad, sy_perception_work_t *work,
+                                  sy_yaw_result_t *result)
 {
     if (!result) {
         return SY_ERR_NULL;
     }
     sy_status_t status = check_scalar(psi_prev_rad, -SY_MAX_ABS_ANGLE_RAD, SY_MAX_ABS_ANGLE_RAD);
-    if (status == SY_OK && pois && pois->count == 0) { /* Gamma is 0: stay */
+    if (status == SY_OK && pois && pois->count == 0 && !explore) { /* Gamma is 0: stay */
         status = check_sensor(sensor);
         int search_stride, h_stride;
         if (status == SY_OK) {
@@ -1270,8 +1371,18 @@ SY_INLINE sy_status_t desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sens
         }
         return status;
     }
+    if (status == SY_OK && explore) {
+        status = check_explore(explore);
+    }
+    if (status == SY_OK && !work) {
+        status = SY_ERR_NULL;
+    }
     if (status == SY_OK) {
+        work->explore_h = explore; /* read back after the call: no register kept across it */
         status = sy_objective_prepare(pois, sensor, search, work);
+    }
+    if (status == SY_OK && work->explore_h) {
+        add_explore(work);
     }
     if (status == SY_OK) {
         search_yaw(work, search, psi_prev_rad, result);
@@ -1283,21 +1394,25 @@ sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
                            const sy_search_t *search, float psi_prev_rad,
                            sy_perception_work_t *work, sy_yaw_result_t *result)
 {
-    return desired_yaw(pois, sensor, search, psi_prev_rad, work, result);
+    return desired_yaw(pois, sensor, search, NULL, psi_prev_rad, work, result);
 }
 
-sy_status_t sy_perception_step(const sy_perception_params_t *params,
-                               const sy_perception_input_t *input, float psi_prev_rad,
-                               sy_perception_work_t *work, sy_yaw_result_t *result)
+sy_status_t sy_desired_yaw_explore(const sy_pois_t *pois, const sy_sensor_t *sensor,
+                                   const sy_search_t *search, const float *explore_h,
+                                   float psi_prev_rad, sy_perception_work_t *work,
+                                   sy_yaw_result_t *result)
 {
-    if (!params || !input || !work || !result) {
-        return SY_ERR_NULL;
-    }
-    if (input->count < 0 || input->count > SY_MAX_POIS) {
-        return SY_ERR_COUNT;
-    }
+    return desired_yaw(pois, sensor, search, explore_h, psi_prev_rad, work, result);
+}
+
+/* alpha_k and beta_k of eqs. Peak and Dissipation from h_k and tau_k, r_k and theta_k
+ * copied: the points of the search. A negative status, or the worse of the two clamps.
+ * Its own frame, off the search's deepest chain. */
+static SY_NOINLINE sy_status_t perception_points(const sy_perception_params_t *params,
+                                                 const sy_perception_input_t *input,
+                                                 sy_pois_t *pois)
+{
     const int n = input->count;
-    sy_pois_t *pois = &work->pois;
     pois->count = n;
     for (int k = 0; k < n; k++) {
         pois->r_m[k] = input->r_m[k];
@@ -1313,10 +1428,28 @@ sy_status_t sy_perception_step(const sy_perception_params_t *params,
     if (confidences < 0) {
         return confidences;
     }
-    const sy_status_t search =
-        desired_yaw(pois, &params->sensor, &params->search, psi_prev_rad, work, result);
-    if (search != SY_OK) {
-        return search;
-    }
     return (peaks != SY_OK) ? peaks : confidences;
+}
+
+sy_status_t sy_perception_step(const sy_perception_params_t *params,
+                               const sy_perception_input_t *input, float psi_prev_rad,
+                               sy_perception_work_t *work, sy_yaw_result_t *result)
+{
+    if (!params || !input || !work || !result) {
+        return SY_ERR_NULL;
+    }
+    if (input->count < 0 || input->count > SY_MAX_POIS) {
+        return SY_ERR_COUNT;
+    }
+    if (input->explore != 0 && input->explore != 1) {
+        return SY_ERR_RANGE;
+    }
+    const sy_status_t clamps = perception_points(params, input, &work->pois);
+    if (clamps < 0) {
+        return clamps;
+    }
+    const sy_status_t search =
+        desired_yaw(&work->pois, &params->sensor, &params->search,
+                    input->explore ? input->explore_h : NULL, psi_prev_rad, work, result);
+    return (search != SY_OK) ? search : clamps;
 }

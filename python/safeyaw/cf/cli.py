@@ -9,11 +9,16 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from safeyaw.cf.link import CfError
+from safeyaw.reference.controller import YawMethod
+from safeyaw.sim.closed_loop import METHODS
 
-__all__ = ["add_parser"]
+if TYPE_CHECKING:
+    from safeyaw.sim.scenario import Scenario
+
+__all__ = ["add_parser", "method_params"]
 
 _URI_HELP = "Crazyflie URI: radio://0/80/2M/E7E7E7E7E7, usb://0, udp://127.0.0.1:19850 (fake)"
 
@@ -48,6 +53,21 @@ def _log(args: argparse.Namespace) -> int:
     return 0
 
 
+def method_params(method: str, scenario: Scenario) -> dict[str, str]:
+    """The app params that select a yaw method by its study name (the values cflib sets).
+
+    safety-aware-explore also gets its speed bound and radius of obstacles not yet seen
+    from the scenario's obstacles, as the simulator sets them.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+    out = {"syYaw.method": str(int(METHODS[method]))}
+    if METHODS[method] == YawMethod.SAFETY_EXPLORE:
+        out["syYaw.exploreV"] = repr(float(scenario.obstacles.speed_m_s))
+        out["syYaw.exploreR"] = repr(float(scenario.obstacles.radius_m))
+    return out
+
+
 def _obstacles(args: argparse.Namespace) -> int:
     from safeyaw.cf.link import connect
     from safeyaw.cf.mixed_reality import stream_obstacles
@@ -59,6 +79,10 @@ def _obstacles(args: argparse.Namespace) -> int:
     with connect(args.uri, timeout_s=args.timeout) as cf:
         if args.select_controller:
             cf.param.set_value("stabilizer.controller", 6)
+        if args.method is not None:
+            for name, value in method_params(args.method, scenario).items():
+                cf.param.set_value(name, value)
+                print(f"{name} = {value}")
         stats = stream_obstacles(cf, scenario, obstacles, duration, args.send_velocity)
     print(
         f"{stats.frames} frames ({stats.frames_without_pose} without a pose), "
@@ -93,6 +117,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, help="study seed (default: the scenario's)")
     p.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     p.add_argument("--send-velocity", action="store_true", help="send the true velocity too")
+    p.add_argument(
+        "--method",
+        choices=list(METHODS),
+        help="set syYaw.method first (safety-aware-explore also sets syYaw.exploreV and "
+        "exploreR from the scenario's obstacles)",
+    )
     p.add_argument(
         "--select-controller", action="store_true", help="set stabilizer.controller = 6 first"
     )

@@ -111,6 +111,8 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("shape", "INT32", _U + "yaw_shaping"),
             ("rateMax", "FLOAT", _U + "yaw_rate_max_rad_s"),
             ("accMax", "FLOAT", _U + "yaw_accel_max_rad_s2"),
+            ("exploreV", "FLOAT", _U + "explore_speed_m_s"),
+            ("exploreR", "FLOAT", _U + "explore_radius_m"),
         ],
     )
     + _entries(

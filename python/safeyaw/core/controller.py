@@ -36,6 +36,7 @@ from safeyaw.reference.controller import (
     _check_type,
     _in,
 )
+from safeyaw.reference.explore import EXPLORE_BEARINGS
 
 __all__ = [
     "Controller",
@@ -84,6 +85,8 @@ def controller_params_to_c(params: ControllerParams) -> object:
     c.yaw_shaping = 1 if params.yaw_shaping else 0
     c.yaw_rate_max_rad_s = params.yaw_rate_max_rad_s
     c.yaw_accel_max_rad_s2 = params.yaw_accel_max_rad_s2
+    c.explore_speed_m_s = params.explore_speed_m_s
+    c.explore_radius_m = params.explore_radius_m
     c.thrust = thrust_params_to_c(params.thrust)[0]
     c.attitude = attitude_params_to_c(params.attitude)[0]
     c.mixer = mixer_params_to_c(params.mixer)[0]
@@ -96,6 +99,7 @@ def _state_to_c(state: ControllerState) -> object:
     c.psi_prev_rad = state.psi_prev_rad
     c.psi_cmd_rad = state.psi_cmd_rad
     c.yaw_rate_rad_s = state.yaw_rate_rad_s
+    c.explore_clear = [float(x) for x in state.explore_clear]
     c.t_prev_s = state.t_prev_s
     c.steps = state.steps
     return c
@@ -107,6 +111,7 @@ def _state_from_c(c: object) -> ControllerState:
         psi_prev_rad=float(c.psi_prev_rad),  # type: ignore[attr-defined]
         psi_cmd_rad=float(c.psi_cmd_rad),  # type: ignore[attr-defined]
         yaw_rate_rad_s=float(c.yaw_rate_rad_s),  # type: ignore[attr-defined]
+        explore_clear=_arr(c.explore_clear, EXPLORE_BEARINGS),  # type: ignore[attr-defined]
         t_prev_s=float(c.t_prev_s),  # type: ignore[attr-defined]
         steps=int(c.steps),  # type: ignore[attr-defined]
     )
@@ -140,7 +145,7 @@ def _input_to_c(
     return c
 
 
-def _output_from_c(out: object, state: object) -> ControllerOutput:
+def _output_from_c(out: object, state: object, work: object) -> ControllerOutput:
     d = out.diag  # type: ignore[attr-defined]
     diag = ControllerDiag(
         qp_status=Status(d.qp_status),
@@ -176,6 +181,11 @@ def _output_from_c(out: object, state: object) -> ControllerOutput:
         state=_state_from_c(state),
         psi_cmd_rad=float(o.psi_cmd_rad),  # type: ignore[attr-defined]
         yaw_rate_cmd_rad_s=float(o.yaw_rate_cmd_rad_s),  # type: ignore[attr-defined]
+        explore_h=(
+            _arr(work.perception_in.explore_h, EXPLORE_BEARINGS)  # type: ignore[attr-defined]
+            if diag.flags & ControllerFlag.EXPLORED
+            else None
+        ),
     )
 
 
@@ -214,7 +224,7 @@ def controller_step(
         controller_params_to_c(params), c_state, work, _input_to_c(vehicle, setpoint, obs, t_s), out
     )
     check(status, _WHERE)
-    return _output_from_c(out, c_state)
+    return _output_from_c(out, c_state, work)
 
 
 class Controller:
@@ -254,4 +264,4 @@ class Controller:
             self._out,
         )
         check(status, _WHERE)
-        return _output_from_c(self._out, self._state)
+        return _output_from_c(self._out, self._state, self._work)

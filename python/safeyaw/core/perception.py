@@ -17,6 +17,7 @@ __all__ = [
     "confidence",
     "density",
     "desired_yaw",
+    "explore_density",
     "objective",
     "quality",
     "radial_integral",
@@ -28,6 +29,8 @@ DISTANCE_MAX_M = 1e3
 BETA_MIN, BETA_MAX = 1e-9, 1e9
 ALPHA_MAX = 1e20
 ANGLE_MAX_RAD = 50.0
+EXPLORE_BEARINGS = 20  # SY_EXPLORE_BEARINGS
+EXPLORE_MAX = 1e30  # SY_EXPLORE_MAX
 MIN_HALF_FOV_RAD = 8.7266463e-3
 
 _QUALITY = {"cosine": 0, "binary": 1}
@@ -170,11 +173,16 @@ def radial_integral(theta: np.ndarray | float, pois: PointsOfInterest, sensor: S
     return _out(out, shape)
 
 
-def _prepared(pois: PointsOfInterest, sensor: Sensor, search: YawSearch) -> object:
+def _prepared(
+    pois: PointsOfInterest, sensor: Sensor, search: YawSearch, explore: object = None
+) -> object:
     work = ffi.new("sy_perception_work_t *")
-    status = lib.sy_objective_prepare(
-        pois_to_c(pois), sensor_to_c(sensor), search_to_c(search), work
-    )
+    args = (pois_to_c(pois), sensor_to_c(sensor), search_to_c(search))
+    if explore is None:
+        status = lib.sy_objective_prepare(*args, work)
+    else:
+        status = lib.sy_objective_prepare_explore(*args, _explore_values(explore), work)
+        work.explore_h = ffi.NULL  # read during the call only
     check(status, "objective")
     return work
 
@@ -184,26 +192,59 @@ def objective(
     pois: PointsOfInterest,
     sensor: Sensor,
     search: YawSearch | None = None,
+    explore: np.ndarray | None = None,
 ) -> np.ndarray | float:
-    """Gamma(psi) (eq. ObjectiveFunction4) from H sampled at ``search.h_step``."""
+    """Gamma(psi) (eq. ObjectiveFunction4) from H sampled at ``search.h_step``; with
+    ``explore`` (ours) the exploration density is added to H."""
     x, shape = _angles("psi", psi)
-    work = _prepared(pois, sensor, search or YawSearch())
+    work = _prepared(pois, sensor, search or YawSearch(), explore)
     out = np.empty_like(x)
     check(lib.sy_objective_eval(work, _buffer(x), len(x), _buffer(out)), "objective")
     return _out(out, shape)
 
 
+def _explore_values(explore: object) -> object:
+    e = np.asarray(explore, dtype=float)
+    if e.shape != (EXPLORE_BEARINGS,):
+        raise ValueError(f"explore must have shape ({EXPLORE_BEARINGS},), got {e.shape}")
+    if not np.all(np.isfinite(e)) or np.any(e < 0.0) or np.any(e > EXPLORE_MAX):
+        raise ValueError(f"explore must be finite and in [0, {EXPLORE_MAX:g}]")
+    return ffi.new("float[]", e.tolist())
+
+
 def desired_yaw(
-    pois: PointsOfInterest, sensor: Sensor, search: YawSearch, psi_prev: float
+    pois: PointsOfInterest,
+    sensor: Sensor,
+    search: YawSearch,
+    psi_prev: float,
+    explore: np.ndarray | None = None,
 ) -> tuple[float, float]:
-    """psi_d = argmax Gamma-bar (eqs. ObjectiveFunction5, DesiredYaw) and Gamma-bar(psi_d)."""
+    """psi_d = argmax Gamma-bar (eqs. ObjectiveFunction5, DesiredYaw) and Gamma-bar(psi_d);
+    with ``explore`` (20 values e_j, ours) the exploration density is added to H
+    (``sy_desired_yaw_explore``)."""
     psi_prev = _scalar("psi_prev", psi_prev)
     if abs(psi_prev) > ANGLE_MAX_RAD:
         raise ValueError(f"psi_prev must lie in [-{ANGLE_MAX_RAD:g}, {ANGLE_MAX_RAD:g}] rad")
     work = ffi.new("sy_perception_work_t *")
     result = ffi.new("sy_yaw_result_t *")
-    status = lib.sy_desired_yaw(
-        pois_to_c(pois), sensor_to_c(sensor), search_to_c(search), psi_prev, work, result
-    )
+    args = (pois_to_c(pois), sensor_to_c(sensor), search_to_c(search))
+    if explore is None:
+        status = lib.sy_desired_yaw(*args, psi_prev, work, result)
+    else:
+        status = lib.sy_desired_yaw_explore(*args, _explore_values(explore), psi_prev, work, result)
     check(status, "desired_yaw")
     return float(result.psi_d_rad), float(result.gamma_bar)
+
+
+def explore_density(
+    theta: np.ndarray | float, explore: np.ndarray
+) -> tuple[np.ndarray | float, np.ndarray | float]:
+    """E(theta) and dE/dtheta of the exploration values (``sy_explore_density``)."""
+    x, shape = _angles("theta", theta)
+    e = np.empty_like(x)
+    de = np.empty_like(x)
+    status = lib.sy_explore_density(
+        _explore_values(explore), _buffer(x), len(x), _buffer(e), _buffer(de)
+    )
+    check(status, "explore_density")
+    return _out(e, shape), _out(de, shape)

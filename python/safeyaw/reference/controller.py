@@ -47,6 +47,7 @@ from safeyaw.reference.control import (
     mix,
     position_control,
 )
+from safeyaw.reference.explore import EXPLORE_BEARINGS, explore_values
 from safeyaw.reference.perception import confidence, desired_yaw, objective, risk_peak
 from safeyaw.reference.qp import MAX_ABS, MAX_ITER, MAX_OBSTACLES, solve_safety_qp
 from safeyaw.reference.safety import CbfParams, ClfParams, cbf_row, clf_row
@@ -91,6 +92,7 @@ class YawMethod(IntEnum):
     FIXED = 1
     LOOK_AHEAD = 2
     NEAREST = 3
+    SAFETY_EXPLORE = 4  # ours: safety-aware plus the exploration term
 
 
 class ControllerFlag(IntFlag):
@@ -104,6 +106,7 @@ class ControllerFlag(IntFlag):
     ATTITUDE_CLAMPED = 16
     MIX_SATURATED = 32
     PERCEPTION_CLAMPED = 64
+    EXPLORED = 128
 
 
 def _rank(status: Status) -> int:
@@ -227,6 +230,12 @@ class ControllerParams:
     yaw_accel_max_rad_s2 : float, rad/s^2
         Shaping acceleration limit, in (0, 1e4]. Default 23: half of the yaw torque the
         mixer has around hover, 4 k (f_max - m g / 4), over J_zz (docs/controller.md).
+    explore_speed_m_s : float, m/s
+        SAFETY_EXPLORE: v_o, the speed bound of obstacles not seen yet, in [0, 100].
+        Default 0.5 (walking pace, the study's obstacles).
+    explore_radius_m : float, m
+        SAFETY_EXPLORE: the radius such an obstacle is given, in [0, 10]. Default 0.1 (the
+        paper's obstacles).
     """
 
     position: PositionParams = field(default_factory=PositionParams)
@@ -250,6 +259,8 @@ class ControllerParams:
     yaw_shaping: bool = True
     yaw_rate_max_rad_s: float = 2.5
     yaw_accel_max_rad_s2: float = 23.0
+    explore_speed_m_s: float = 0.5
+    explore_radius_m: float = 0.1
     thrust: ThrustParams = field(default_factory=ThrustParams)
     attitude: AttitudeParams = field(default_factory=AttitudeParams)
     mixer: MixerParams = field(default_factory=MixerParams)
@@ -309,6 +320,10 @@ class ControllerParams:
             if not 0.0 < value <= hi:
                 raise ValueError(f"{name} must be in (0, {hi:g}] {unit}, got {value!r}")
             set_(self, name, value)
+        set_(self, "explore_speed_m_s",
+             _in("explore_speed_m_s", self.explore_speed_m_s, 0.0, 100.0, " m/s"))  # fmt: skip
+        set_(self, "explore_radius_m",
+             _in("explore_radius_m", self.explore_radius_m, 0.0, 10.0, " m"))  # fmt: skip
         for name, cls in (
             ("position", PositionParams),
             ("clf", ClfParams),
@@ -448,7 +463,8 @@ class ControllerState:
     psi_prev_rad : rad -- previous psi_d; psi_cmd_rad : rad -- the shaped yaw of the
     attitude target, None: psi_prev_rad (a reset); yaw_rate_rad_s : rad/s -- its rate,
     |.| <= 1e3; t_prev_s : s -- previous time, -1 before the first step; steps : int --
-    completed steps.
+    completed steps; explore_clear : (20,) in [0, 1] -- confidence that each exploration
+    bearing is still clear (0: never seen), kept by the SAFETY_EXPLORE method.
     """
 
     mu_prev_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -457,6 +473,7 @@ class ControllerState:
     steps: int = 0
     psi_cmd_rad: float | None = None
     yaw_rate_rad_s: float = 0.0
+    explore_clear: np.ndarray = field(default_factory=lambda: np.zeros(EXPLORE_BEARINGS))
 
     def __post_init__(self) -> None:
         mu = _vector("mu_prev_m_s2", self.mu_prev_m_s2)
@@ -472,6 +489,11 @@ class ControllerState:
         object.__setattr__(self, "psi_cmd_rad", _wrap(cmd))
         rate = _in("yaw_rate_rad_s", self.yaw_rate_rad_s, -YAW_RATE_STATE_MAX, YAW_RATE_STATE_MAX)
         object.__setattr__(self, "yaw_rate_rad_s", rate)
+        clear = _vector("explore_clear", self.explore_clear, EXPLORE_BEARINGS)
+        if np.any(clear < 0.0) or np.any(clear > 1.0):
+            raise ValueError("explore_clear must lie in [0, 1]")
+        clear.setflags(write=False)
+        object.__setattr__(self, "explore_clear", clear)
         object.__setattr__(self, "t_prev_s", _finite("t_prev_s", self.t_prev_s))
 
 
@@ -504,7 +526,8 @@ class ControllerOutput:
     thrust_n (N), tau_n_m (3,) N m, motor_force_n (4,) N: what the clamped motor forces
     achieve; thrust_cmd_n, tau_cmd_n_m: before the mixer; psi_d_rad in (-pi, pi]: the
     method's yaw reference; psi_cmd_rad in (-pi, pi], yaw_rate_cmd_rad_s: the shaped yaw
-    the attitude target uses and its rate;
+    the attitude target uses and its rate; explore_h (20,): the exploration values e_j
+    (SAFETY_EXPLORE only, else None);
     mu_m_s2, mu_d_m_s2 (3,) m/s^2; q_d (4,); status; diag; state: the next
     :class:`ControllerState`.
     """
@@ -523,6 +546,7 @@ class ControllerOutput:
     state: ControllerState
     psi_cmd_rad: float = 0.0
     yaw_rate_cmd_rad_s: float = 0.0
+    explore_h: np.ndarray | None = None
 
 
 def _check_type(name: str, value: object, cls: type) -> None:
@@ -561,10 +585,12 @@ def _perceive(
     h: np.ndarray,
     tau: np.ndarray,
     psi_prev: float,
+    explore: np.ndarray | None = None,
 ) -> tuple[float, float, Status]:
-    """psi_d, Gamma_max on the search grid and the status of the safety-aware search."""
+    """psi_d, Gamma_max on the search grid and the status of the safety-aware search
+    (with the exploration values ``explore`` added, if given)."""
     status = Status.OK
-    if len(h) == 0:
+    if len(h) == 0 and explore is None:
         return _wrap(psi_prev), 0.0, status
     # eq. Peak with the C core's clamp of the exponent at SY_RISK_EXP_MAX.
     if params.gamma > 0.0 and np.any(-params.gamma * h > _RISK_EXP_MAX):
@@ -577,10 +603,10 @@ def _perceive(
         beta = np.maximum(beta, _BETA_MIN)
         status = Status.CLAMPED
     pois = PointsOfInterest(r=r, theta=theta, alpha=alpha, beta=beta)
-    psi_d, _ = desired_yaw(pois, params.sensor, params.search, psi_prev)
+    psi_d, _ = desired_yaw(pois, params.sensor, params.search, psi_prev, explore=explore)
     m = params.search.search_steps
     grid = -math.pi + (2.0 * math.pi / m) * np.arange(m)
-    gamma_max = float(np.max(objective(grid, pois, params.sensor)))
+    gamma_max = float(np.max(objective(grid, pois, params.sensor, explore=explore)))
     return _wrap(psi_d), gamma_max, status
 
 
@@ -667,9 +693,32 @@ def controller_step(
     gamma_max = 0.0
     yaw_status = Status.OK
     method = params.yaw_method
-    if method == YawMethod.SAFETY_AWARE:
+    explore_h = None
+    clear = state.explore_clear
+    if method == YawMethod.SAFETY_EXPLORE:  # ours: the exploration term (reference/explore.py)
+        w, x, y, z = vehicle.q
+        pp = params.perception
+        clear, explore_h = explore_values(
+            state.explore_clear,
+            math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z),
+            t_s - state.t_prev_s if state.t_prev_s >= 0 else 0.0,
+            v,
+            state.mu_prev_m_s2,
+            speed_m_s=params.explore_speed_m_s,
+            radius_m=params.explore_radius_m,
+            uav_radius_m=params.uav_radius_m,
+            safety_factor=params.safety_factor,
+            zeta=params.cbf_zeta,
+            omega_n_rad_s=params.cbf_omega_n_rad_s,
+            alpha_obs=pp.alpha_obs,
+            gamma=pp.gamma,
+            beta_obs=pp.beta_obs,
+            sensor=pp.sensor,
+        )
+        flags |= ControllerFlag.EXPLORED
+    if method in (YawMethod.SAFETY_AWARE, YawMethod.SAFETY_EXPLORE):
         psi, gamma_max, yaw_status = _perceive(
-            params.perception, ranges, theta, h_prev, obs.tau_s, state.psi_prev_rad
+            params.perception, ranges, theta, h_prev, obs.tau_s, state.psi_prev_rad, explore_h
         )
         if yaw_status != Status.OK:
             flags |= ControllerFlag.PERCEPTION_CLAMPED
@@ -764,6 +813,7 @@ def controller_step(
         psi_prev_rad=psi,
         psi_cmd_rad=psi_cmd,
         yaw_rate_rad_s=yaw_rate,
+        explore_clear=clear,
         t_prev_s=t_s,
         steps=min(state.steps + 1, 1 << 30),
     )
@@ -782,4 +832,5 @@ def controller_step(
         state=next_state,
         psi_cmd_rad=psi_cmd,
         yaw_rate_cmd_rad_s=yaw_rate,
+        explore_h=explore_h,
     )

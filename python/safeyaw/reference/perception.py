@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from safeyaw.params import PointsOfInterest, Sensor, YawSearch
+from safeyaw.reference.explore import explore_objective
 
 __all__ = [
     "confidence",
@@ -438,6 +439,7 @@ def objective(
     pois: PointsOfInterest,
     sensor: Sensor,
     search: YawSearch | None = None,
+    explore: ArrayLike | None = None,
 ) -> FloatArray | float:
     """Observed risk Gamma(psi) = int_{psi-sigma}^{psi+sigma} H(theta) Q(psi - theta) dtheta
     (eq. ObjectiveFunction4, equal to the double integral of eq. ObjectiveFunction).
@@ -456,6 +458,9 @@ def objective(
     search : YawSearch, optional
         Accepted for API parity with ``safeyaw.core`` and ignored: the C core samples H at
         ``search.h_step``; the reference integrates accurately.
+    explore : (20,) array_like, optional
+        Ours, not the paper's: the exploration values e_j; their density E is added to H
+        (:mod:`safeyaw.reference.explore`).
 
     Returns
     -------
@@ -468,6 +473,8 @@ def objective(
         _check_type("search", search, YawSearch)
     psi_arr = _finite_array("psi", psi)
     flat = _gamma_per_psi(psi_arr.ravel(), pois, sensor, _GAMMA_TOL)
+    if explore is not None:
+        flat = flat + explore_objective(psi_arr.ravel(), explore, sensor)
     return _as_output(flat.reshape(psi_arr.shape), psi_arr)
 
 
@@ -478,13 +485,21 @@ def _objective_bar(
     penalty: float,
     psi_prev: float,
     tol: float = _GAMMA_TOL,
+    explore: FloatArray | None = None,
 ) -> FloatArray:
     d = _wrap(psi - psi_prev)
-    return _gamma_per_psi(psi, pois, sensor, tol) - penalty * d * d
+    gamma = _gamma_per_psi(psi, pois, sensor, tol)
+    if explore is not None:
+        gamma = gamma + explore_objective(psi, explore, sensor)
+    return gamma - penalty * d * d
 
 
 def desired_yaw(
-    pois: PointsOfInterest, sensor: Sensor, search: YawSearch, psi_prev: float
+    pois: PointsOfInterest,
+    sensor: Sensor,
+    search: YawSearch,
+    psi_prev: float,
+    explore: ArrayLike | None = None,
 ) -> tuple[float, float]:
     """Desired yaw psi_d = argmax Gamma_bar (eqs. ObjectiveFunction5, DesiredYaw).
 
@@ -504,6 +519,8 @@ def desired_yaw(
         ``increment`` (rad), ``penalty`` (Gamma units / rad^2), ``max_candidates``.
     psi_prev : float, rad
         psi_{d,0}, the previous desired yaw.
+    explore : (20,) array_like, optional
+        Ours: exploration values e_j whose density is added to H (see :func:`objective`).
 
     Returns
     -------
@@ -517,7 +534,9 @@ def desired_yaw(
     _check_type("search", search, YawSearch)
     psi_prev = _finite_scalar("psi_prev", psi_prev)
     prev_w = float(_wrap(psi_prev))
-    if pois.count == 0 or not np.any(pois.alpha > 0):
+    ex = None if explore is None else np.asarray(explore, dtype=float)
+    no_explore = ex is None or not np.any(ex > 0)
+    if (pois.count == 0 or not np.any(pois.alpha > 0)) and no_explore:
         return prev_w, 0.0
     from scipy.optimize import minimize_scalar  # scipy is only needed here
 
@@ -525,7 +544,7 @@ def desired_yaw(
     m = search.search_steps
     step = _TWO_PI / m
     grid = prev_w + step * np.arange(m)
-    vals = _objective_bar(grid, pois, sensor, eps, prev_w)
+    vals = _objective_bar(grid, pois, sensor, eps, prev_w, explore=ex)
     is_max = (vals >= np.roll(vals, 1)) & (vals >= np.roll(vals, -1))
     cand = np.nonzero(is_max)[0]
     cand = cand[np.argsort(-vals[cand], kind="stable")][: search.max_candidates]
@@ -534,7 +553,9 @@ def desired_yaw(
     for j in cand:
         centre = float(grid[j])
         res = minimize_scalar(
-            lambda x: -float(_objective_bar(np.array([x]), pois, sensor, eps, prev_w)[0]),
+            lambda x: (
+                -float(_objective_bar(np.array([x]), pois, sensor, eps, prev_w, explore=ex)[0])
+            ),
             bounds=(centre - step, centre + step),
             method="bounded",
             options={"xatol": 1e-10},

@@ -123,6 +123,7 @@ METHODS: dict[str, YawMethod] = {
     "fixed": YawMethod.FIXED,
     "look-ahead": YawMethod.LOOK_AHEAD,
     "nearest": YawMethod.NEAREST,
+    "safety-aware-explore": YawMethod.SAFETY_EXPLORE,  # ours
 }
 BACKENDS = ("core", "reference")
 PLANTS = (None, "compiled", "python")
@@ -282,6 +283,8 @@ def controller_params(
         yaw_shaping=scenario.yaw.shaping,
         yaw_rate_max_rad_s=scenario.yaw.rate_max_rad_s,
         yaw_accel_max_rad_s2=scenario.yaw.accel_max_rad_s2,
+        explore_speed_m_s=scenario.obstacles.speed_m_s,
+        explore_radius_m=scenario.obstacles.radius_m,
         thrust=replace(
             base.thrust,
             mass_kg=veh.mass_kg,
@@ -357,10 +360,13 @@ class _CoreStepper:
         )
 
     def perception_input(self) -> tuple[np.ndarray, ...]:
-        """The last step's perception input: r_k [m], theta_k [rad], h_k [m/s^2], tau_k [s]."""
+        """The last step's perception input: r_k [m], theta_k [rad], h_k [m/s^2], tau_k [s],
+        and the exploration values e_j (safety-aware-explore; an empty array otherwise)."""
         pin = self._work.perception_in
         n = pin.count
-        return tuple(np.array(list(a)[:n]) for a in (pin.r_m, pin.theta_rad, pin.h, pin.tau_s))
+        explore = np.array(list(pin.explore_h)) if pin.explore else np.zeros(0)
+        arrays = (pin.r_m, pin.theta_rad, pin.h, pin.tau_s)
+        return (*(np.array(list(a)[:n]) for a in arrays), explore)
 
 
 def _obstacle_arrays(ids, pos, vel, tau) -> tuple[np.ndarray, ...]:

@@ -17,6 +17,10 @@
 #define SY_MIN_SEARCH      4   /* coarsest search grid: 90 deg */
 #define SY_MAX_CANDIDATES  8   /* grid local maxima refined by the yaw search */
 #define SY_TRIG_TABLE_SIZE 720 /* cos/sin table at 0.5 deg */
+/* Bearings of the exploration term (ours), 18 deg apart: on the H nodes of every H step
+ * that divides 18 deg. */
+#define SY_EXPLORE_BEARINGS 20
+#define SY_EXPLORE_MAX      1e30f /* bound of an exploration value e_j */
 /* Input bounds: beyond them float32 intermediates could overflow (status SY_ERR_RANGE). */
 #define SY_RISK_EXP_MAX      20.0f /* clamp of -gamma*h in eq. Peak (status SY_CLAMPED) */
 #define SY_ALPHA_MAX         1e20f /* peak height alpha_k and alpha_obs * e^SY_RISK_EXP_MAX */

@@ -25,6 +25,19 @@
  *     SY_DISTANCE_MAX_M, far beyond any sensor range), bearing theta_k =
  *     atan2((r_c - r)_y, (r_c - r)_x) in the inertially aligned frame, h_k,
  *     tau_k.
+ *  3b. SY_YAW_SAFETY_EXPLORE only (docs/perception.md "Exploration"): for
+ *     each bearing theta_j = -pi + j 2 pi / J (J = SY_EXPLORE_BEARINGS), the
+ *     confidence c_j that it is still clear decays as eq. Dissipation,
+ *     c_j <- c_j exp(-dt (v_o + |v_xy|) / rho), 1 while the camera (body x, yaw of
+ *     input q) has it within +-sigma; an obstacle not yet seen, of radius
+ *     explore_radius_m, at the range edge rho on that bearing, closing at
+ *     v_o = explore_speed_m_s, has the CBF value (eq. CBF, at mu_prev)
+ *       h_j = w^2 (rho - R) - 2 zeta w (v_o + v.u_j) + (|v|^2 - (v.u_j)^2) / rho
+ *             - mu_prev.u_j,   R = safety_factor (explore_radius_m + uav_radius_m),
+ *     and e_j = (1 - c_j) alpha_obs exp(-gamma h_j) M / (2 sigma) with
+ *     M = (pi / beta_obs) ln((1 + sqrt(1 + 4 beta_obs rho^2)) / 2), the mass in
+ *     the range disc of a unit peak on its edge: at most one such obstacle per
+ *     camera view, weighted by the chance that one is there.
  *  4. psi_d by params->yaw_method (sy_yaw_method_t):
  *     SY_YAW_SAFETY_AWARE  sy_perception_step with psi_prev (eq. DesiredYaw);
  *     SY_YAW_FIXED         the setpoint's yaw if input->has_yaw_d, else
@@ -32,6 +45,8 @@
  *     SY_YAW_LOOK_AHEAD    atan2(v_d,y, v_d,x) of the position reference
  *                          velocity; held at psi_prev while |v_d,xy| <
  *                          look_ahead_min_speed_m_s (flag YAW_HELD);
+ *     SY_YAW_SAFETY_EXPLORE (ours) sy_perception_step with explore = 1: the
+ *                          paper's objective plus the exploration term of 3b;
  *     SY_YAW_NEAREST       theta_k of the obstacle with the smallest barrier
  *                          B_k = |r_c - r| - R_k (first index on ties); held
  *                          at psi_prev when the set is empty or that
@@ -98,20 +113,22 @@
 
 /* SY_CDEF_BEGIN */
 typedef enum {
-    SY_YAW_SAFETY_AWARE = 0, /* safety-aware perception (Section III) */
-    SY_YAW_FIXED = 1,        /* constant yaw (Section IV baseline) */
-    SY_YAW_LOOK_AHEAD = 2,   /* along the reference velocity (Section IV baseline) */
-    SY_YAW_NEAREST = 3       /* at the nearest obstacle (Section IV baseline) */
+    SY_YAW_SAFETY_AWARE = 0,  /* safety-aware perception (Section III) */
+    SY_YAW_FIXED = 1,         /* constant yaw (Section IV baseline) */
+    SY_YAW_LOOK_AHEAD = 2,    /* along the reference velocity (Section IV baseline) */
+    SY_YAW_NEAREST = 3,       /* at the nearest obstacle (Section IV baseline) */
+    SY_YAW_SAFETY_EXPLORE = 4 /* ours: safety-aware plus the exploration term */
 } sy_yaw_method_t;
 
 typedef enum {
-    SY_CONTROLLER_FILTER_OFF = 1,         /* safety filter off: mu = mu_d clipped to the box */
-    SY_CONTROLLER_MU_CLIPPED = 2,         /* filter off and the clip changed mu_d */
-    SY_CONTROLLER_YAW_HELD = 4,           /* psi_d held at psi_prev (look-ahead, nearest) */
-    SY_CONTROLLER_CBF_DEGENERATE = 8,     /* a CBF row used the degenerate-geometry rule */
-    SY_CONTROLLER_ATTITUDE_CLAMPED = 16,  /* the desired-attitude rule changed f_d */
-    SY_CONTROLLER_MIX_SATURATED = 32,     /* the mixer scaled or clamped (diag.mix_flags) */
-    SY_CONTROLLER_PERCEPTION_CLAMPED = 64 /* perception clamped alpha/beta or r_k */
+    SY_CONTROLLER_FILTER_OFF = 1,          /* safety filter off: mu = mu_d clipped to the box */
+    SY_CONTROLLER_MU_CLIPPED = 2,          /* filter off and the clip changed mu_d */
+    SY_CONTROLLER_YAW_HELD = 4,            /* psi_d held at psi_prev (look-ahead, nearest) */
+    SY_CONTROLLER_CBF_DEGENERATE = 8,      /* a CBF row used the degenerate-geometry rule */
+    SY_CONTROLLER_ATTITUDE_CLAMPED = 16,   /* the desired-attitude rule changed f_d */
+    SY_CONTROLLER_MIX_SATURATED = 32,      /* the mixer scaled or clamped (diag.mix_flags) */
+    SY_CONTROLLER_PERCEPTION_CLAMPED = 64, /* perception clamped alpha/beta or r_k */
+    SY_CONTROLLER_EXPLORED = 128           /* the exploration term was built (method 4) */
 } sy_controller_flag_t;
 
 typedef struct {
@@ -145,6 +162,9 @@ typedef struct {
                                           acceleration limits below; 0: psi_d itself */
     float yaw_rate_max_rad_s;          /* shaping rate limit, (0, 100] [rad/s] */
     float yaw_accel_max_rad_s2;        /* shaping acceleration limit, (0, 1e4] [rad/s^2] */
+    float explore_speed_m_s;           /* SY_YAW_SAFETY_EXPLORE: v_o, the speed bound of
+                                          obstacles not yet seen, [0, 100] [m/s] */
+    float explore_radius_m;            /* radius of such an obstacle, [0, 10] [m] */
     sy_ctl_thrust_params_t thrust;     /* f_d = m (mu - g) and the attitude-target rule */
     sy_ctl_attitude_params_t attitude; /* k_q, k_w, J */
     sy_ctl_mixer_params_t mixer;       /* arm, thrust-to-torque, f_max */
@@ -155,10 +175,12 @@ typedef struct {
                               [m/s^2] */
     float psi_prev_rad;    /* previous psi_d, (-pi, pi] [rad] */
     float psi_cmd_rad;     /* shaped yaw of the attitude target, (-pi, pi] [rad] */
-    float yaw_rate_rad_s;  /* its rate, |.| <= yaw_rate_max_rad_s + the last step's
-                              acceleration [rad/s] */
-    float t_prev_s;        /* time of the previous step, -1 before the first [s] */
-    int steps;             /* completed steps, saturates at 2^30 [-] */
+    float yaw_rate_rad_s;  /* its rate, |.| <= SY_YAW_RATE_STATE_MAX [rad/s] */
+    float explore_clear[SY_EXPLORE_BEARINGS]; /* c_j: confidence that bearing j is still
+                                                 clear, [0, 1]; 0 after init; kept by
+                                                 SY_YAW_SAFETY_EXPLORE only [-] */
+    float t_prev_s; /* time of the previous step, -1 before the first [s] */
+    int steps;      /* completed steps, saturates at 2^30 [-] */
 } sy_controller_state_t;
 
 typedef struct {
@@ -180,27 +202,28 @@ typedef struct {
  * survives between steps. The scalars come first (small offsets keep the
  * dispatcher's frame, which sits under the perception chain, minimal). */
 typedef struct {
-    int status;                          /* status of the step so far */
-    int flags;                           /* sy_controller_flag_t bits */
-    int perception_status;               /* sy_status_t of the yaw stage */
-    float psi_d;                         /* yaw reference [rad] */
-    float psi_cmd;                       /* shaped yaw [rad] */
-    float yaw_rate;                      /* its rate [rad/s] */
-    float delta;                         /* CLF slack [V/s] */
-    float mu_d[3];                       /* eq. LQR [m/s^2] */
-    float mu[3];                         /* filtered command [m/s^2] */
-    sy_yaw_result_t yaw;                 /* perception result */
-    sy_clf_row_t clf;                    /* CLF row */
-    sy_ctl_attitude_target_t target;     /* f_d, T, q_d */
-    sy_ctl_attitude_out_t attitude;      /* tau, nu, q_e */
-    sy_ctl_mix_out_t mix;                /* motor forces */
-    sy_cbf_row_t rows[SY_MAX_OBSTACLES]; /* CBF row of each obstacle */
-    float h_prev[SY_MAX_OBSTACLES];      /* h_k at mu_prev [m/s^2] */
-    sy_perception_input_t perception_in; /* r_k, theta_k, h_k, tau_k */
-    sy_qp_problem_t qp_problem;          /* eq. QPFilter */
-    sy_qp_work_t qp;                     /* QP workspace */
-    sy_qp_result_t qp_result;            /* QP result */
-    sy_perception_work_t perception;     /* yaw search workspace */
+    int status;                               /* status of the step so far */
+    int flags;                                /* sy_controller_flag_t bits */
+    int perception_status;                    /* sy_status_t of the yaw stage */
+    float psi_d;                              /* yaw reference [rad] */
+    float psi_cmd;                            /* shaped yaw [rad] */
+    float yaw_rate;                           /* its rate [rad/s] */
+    float delta;                              /* CLF slack [V/s] */
+    float mu_d[3];                            /* eq. LQR [m/s^2] */
+    float mu[3];                              /* filtered command [m/s^2] */
+    sy_yaw_result_t yaw;                      /* perception result */
+    sy_clf_row_t clf;                         /* CLF row */
+    sy_ctl_attitude_target_t target;          /* f_d, T, q_d */
+    sy_ctl_attitude_out_t attitude;           /* tau, nu, q_e */
+    sy_ctl_mix_out_t mix;                     /* motor forces */
+    sy_cbf_row_t rows[SY_MAX_OBSTACLES];      /* CBF row of each obstacle */
+    float h_prev[SY_MAX_OBSTACLES];           /* h_k at mu_prev [m/s^2] */
+    sy_perception_input_t perception_in;      /* r_k, theta_k, h_k, tau_k */
+    float explore_clear[SY_EXPLORE_BEARINGS]; /* c_j after this step (e_j: perception_in) */
+    sy_qp_problem_t qp_problem;               /* eq. QPFilter */
+    sy_qp_work_t qp;                          /* QP workspace */
+    sy_qp_result_t qp_result;                 /* QP result */
+    sy_perception_work_t perception;          /* yaw search workspace */
 } sy_controller_work_t;
 
 typedef struct {

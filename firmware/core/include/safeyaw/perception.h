@@ -77,6 +77,7 @@ typedef struct {
     int candidate_index[SY_MAX_CANDIDATES];   /* grid maxima to refine, best first */
     float candidate_value[SY_MAX_CANDIDATES]; /* their grid-parabola vertex values */
     sy_pois_t pois;                           /* points built by sy_perception_step */
+    const float *explore_h;                   /* scratch: this call's e_j, or NULL */
 } sy_perception_work_t;
 
 typedef struct {
@@ -97,11 +98,13 @@ typedef struct {
 } sy_perception_params_t;
 
 typedef struct {
-    int count;                    /* obstacles, [0, SY_MAX_POIS] */
-    float r_m[SY_MAX_POIS];       /* horizontal range to the obstacle centre [m] */
-    float theta_rad[SY_MAX_POIS]; /* bearing in the inertially aligned frame [rad] */
-    float h[SY_MAX_POIS];         /* CBF constraint value h_k (eq. CBF) [m/s^2] */
-    float tau_s[SY_MAX_POIS];     /* time since last seen, >= 0 [s] */
+    int count;                            /* obstacles, [0, SY_MAX_POIS] */
+    float r_m[SY_MAX_POIS];               /* horizontal range to the obstacle centre [m] */
+    float theta_rad[SY_MAX_POIS];         /* bearing in the inertially aligned frame [rad] */
+    float h[SY_MAX_POIS];                 /* CBF constraint value h_k (eq. CBF) [m/s^2] */
+    float tau_s[SY_MAX_POIS];             /* time since last seen, >= 0 [s] */
+    int explore;                          /* ours: 1 adds the exploration term E (below), 0 not */
+    float explore_h[SY_EXPLORE_BEARINGS]; /* e_j of E, used when explore = 1 */
 } sy_perception_input_t;
 
 /* Defaults used by the firmware and the Python bindings (units as above). */
@@ -135,10 +138,31 @@ sy_status_t sy_objective_eval(sy_perception_work_t *work, const float *psi_rad, 
 sy_status_t sy_desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sensor,
                            const sy_search_t *search, float psi_prev_rad,
                            sy_perception_work_t *work, sy_yaw_result_t *result);
-/* The firmware's perception step: alpha and beta from h and tau, then the search. */
+/* The firmware's perception step: alpha and beta from h and tau, then the search;
+ * with input->explore = 1 the exploration term E (below) is added to H
+ * (input->explore not 0 or 1: SY_ERR_RANGE). */
 sy_status_t sy_perception_step(const sy_perception_params_t *params,
                                const sy_perception_input_t *input, float psi_prev_rad,
                                sy_perception_work_t *work, sy_yaw_result_t *result);
+
+/* Exploration term (ours, not the paper's; docs/perception.md "Exploration"):
+ * explore_h[j] = e_j >= 0 (<= SY_EXPLORE_MAX) is the radial integral of the
+ * exploration density at bearing theta_j = -pi + j 2 pi / SY_EXPLORE_BEARINGS;
+ * between bearings E(theta) = e_j + (e_j+1 - e_j) s(f), s(f) = f^2 (3 - 2 f)
+ * (f the fraction of the way to bearing j + 1): a C1 partition of unity. E is
+ * added to H before the search, so Gamma(psi) = int (H + E) Q (eq.
+ * ObjectiveFunction4). sy_explore_density evaluates E and dE/dtheta at n angles. */
+sy_status_t sy_explore_density(const float *explore_h, const float *theta_rad, int n, float *e,
+                               float *de_dtheta);
+/* sy_objective_prepare with E added (explore_h as above). */
+sy_status_t sy_objective_prepare_explore(const sy_pois_t *pois, const sy_sensor_t *sensor,
+                                         const sy_search_t *search, const float *explore_h,
+                                         sy_perception_work_t *work);
+/* sy_desired_yaw with E added (explore_h as above; NULL: sy_desired_yaw). */
+sy_status_t sy_desired_yaw_explore(const sy_pois_t *pois, const sy_sensor_t *sensor,
+                                   const sy_search_t *search, const float *explore_h,
+                                   float psi_prev_rad, sy_perception_work_t *work,
+                                   sy_yaw_result_t *result);
 /* SY_CDEF_END */
 
 #endif /* SAFEYAW_PERCEPTION_H */
