@@ -457,8 +457,6 @@ BAD_C = [
     ("params", "yaw_method", 5, Status.ERR_RANGE),
     ("params", "explore_speed_m_s", -0.1, Status.ERR_RANGE),
     ("params", "explore_radius_m", 11.0, Status.ERR_RANGE),
-    ("state", "explore_clear.3", 1.5, Status.ERR_RANGE),
-    ("state", "explore_clear.0", math.nan, Status.ERR_NONFINITE),
     ("state", "psi_cmd_rad", 51.0, Status.ERR_RANGE),
     ("state", "yaw_rate_rad_s", math.inf, Status.ERR_NONFINITE),
     ("params", "safety_filter", 2, Status.ERR_RANGE),

@@ -312,3 +312,29 @@ def test_c_rejects_bad_values():
     inp.explore = 1
     inp.explore_h[0] = float("inf")
     assert lib.sy_perception_step(params, inp, 0.0, work, res) == lib.SY_ERR_NONFINITE
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"), [(1.5, "SY_ERR_RANGE"), (math.nan, "SY_ERR_NONFINITE")]
+)
+def test_c_step_rejects_bad_confidences_and_keeps_state(value, expected):
+    """Method 4 reads the state's c_j: a bad one is an error, state and output untouched
+    (the other methods never read them)."""
+    from safeyaw.core.controller import controller_params_to_c
+
+    params = controller_params_to_c(EXPLORE)
+    state = ffi.new("sy_controller_state_t *")
+    assert lib.sy_controller_state_init(state, 0.3) == 0
+    work = ffi.new("sy_controller_work_t *")
+    inp = ffi.new("sy_controller_input_t *")
+    inp.t_s = 1.0
+    inp.r_m = [0.0, 0.0, 1.0]
+    inp.q = [1.0, 0.0, 0.0, 0.0]
+    out = ffi.new("sy_controller_output_t *")
+    assert lib.sy_controller_step(params, state, work, inp, out) >= 0
+    state.explore_clear[7] = value
+    before_state, before_out = bytes(ffi.buffer(state)), bytes(ffi.buffer(out))
+    assert lib.sy_controller_step(params, state, work, inp, out) == getattr(lib, expected)
+    assert bytes(ffi.buffer(state)) == before_state and bytes(ffi.buffer(out)) == before_out
+    params.yaw_method = 0  # safety-aware does not read them
+    assert lib.sy_controller_step(params, state, work, inp, out) >= 0

@@ -303,12 +303,16 @@ def test_controller_table_smoke(bench):
 
     ctl = M4Controller(bench.emu)
     rows = run_controller_table(ctl, ns=(2,), cases=1)
-    assert [r.method for r in rows] == ["safety-aware", "fixed", "look-ahead", "nearest"]
+    assert [r.method for r in rows] == [
+        "safety-aware", "fixed", "look-ahead", "nearest", "safety-aware-explore"
+    ]  # fmt: skip
     assert all(r.cycles_wait_mean > r.cycles_mean > 0 for r in rows)
-    # The yaw search dominates: the baselines skip it.
-    assert all(rows[0].cycles_mean > r.cycles_mean for r in rows[1:])
+    # The yaw search dominates: the baselines skip it; the exploration term adds to it.
+    assert all(rows[0].cycles_mean > r.cycles_mean for r in rows[1:4])
+    assert rows[4].cycles_mean > rows[0].cycles_mean
     text = format_controller_table(rows, 1)
     assert "x371us" in text and "target (issue 3: N=2, safety-aware" in text
+    assert "target (issue 14: N=2, safety-aware-explore" in text
     assert ("MET" in text) or ("NOT MET" in text)
 
 

@@ -264,7 +264,9 @@ CLOSED_LOOP = {"hover": 2.0, "step-0.5m": 3.0, "infinity": 10.0}
 
 
 def _scenario():
-    return apply_overrides(load_scenario("infinity"), ["obstacles.count=0"])
+    # psi_d flown unshaped (yaw.shaping = false): the look-ahead yaw jump that saturates a
+    # motor is the stress case that tells the motor models apart; the shaping removes it
+    return apply_overrides(load_scenario("infinity"), ["obstacles.count=0", "yaw.shaping=false"])
 
 
 def _reference(case: str, sc, t: np.ndarray):
@@ -317,7 +319,8 @@ def _tracking(x: np.ndarray, rd: np.ndarray) -> tuple[float, float, float]:
 def test_closed_loop_on_rotorpy_matches_ours(case):
     """Our C controller flown on RotorPy and on our plant (rotor-speed lag), 500 Hz, from
     rest at r_d(0) with yaw 0: hover at (0, 0, 1), a 0.5 m step along +x, the first 10 s of
-    the infinity reference (look-ahead yaw: a 45 deg yaw jump at 0.23 s saturates a motor).
+    the infinity reference (look-ahead yaw, unshaped: a 45 deg yaw jump at 0.23 s saturates a
+    motor).
 
     Bound on the gaps in position, velocity, attitude, body rates and motor thrusts over the
     flight, each: B = 2 (D + R) + N eta S, where

@@ -221,20 +221,6 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
-    {
-        float nan = 0.0f;
-        int bad = 0;
-        for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
-            nan += state->explore_clear[j] - state->explore_clear[j];
-            bad |= !(state->explore_clear[j] >= 0.0f && state->explore_clear[j] <= 1.0f);
-        }
-        if (!(nan == 0.0f)) {
-            return SY_ERR_NONFINITE;
-        }
-        if (bad) {
-            return SY_ERR_RANGE;
-        }
-    }
     if (!(fabsf(state->psi_prev_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(fabsf(state->psi_cmd_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(fabsf(state->yaw_rate_rad_s) <= SY_YAW_RATE_STATE_MAX) ||
@@ -377,10 +363,11 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
  * exploration values e_j. The perception parameters are checked by the search
  * that follows; a bad rho or sigma there fails the step before anything of
  * this stage is committed. */
-static SY_CTRL_NOINLINE void sy_ctrl_explore(const sy_controller_params_t *p,
-                                             const sy_controller_state_t *state,
-                                             sy_controller_work_t *work,
-                                             const sy_controller_input_t *in)
+/* Returns 1 if the step must stop (an error, kept in work->status). */
+static SY_CTRL_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
+                                            const sy_controller_state_t *state,
+                                            sy_controller_work_t *work,
+                                            const sy_controller_input_t *in)
 {
     const sy_perception_params_t *pp = &p->perception;
     const float rho = pp->sensor.range_m, sigma = pp->sensor.half_fov_rad;
@@ -405,22 +392,44 @@ static SY_CTRL_NOINLINE void sy_ctrl_explore(const sy_controller_params_t *p,
     const float scale = pp->alpha_obs * (SY_PI / pp->beta_obs) *
                         sy_log1p_fast(0.5f * (root - 1.0f)) / (2.0f * sigma);
     const int stride = SY_TRIG_TABLE_SIZE / SY_EXPLORE_BEARINGS;
+    const float gamma = pp->gamma;
+    float nan = 0.0f;
+    int bad = 0;
+
+    /* the state's confidences (only this method reads them) */
+    for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+        nan += state->explore_clear[j] - state->explore_clear[j];
+        bad |= !(state->explore_clear[j] >= 0.0f && state->explore_clear[j] <= 1.0f);
+    }
+    if (!(nan == 0.0f) || bad) {
+        work->status = !(nan == 0.0f) ? SY_ERR_NONFINITE : SY_ERR_RANGE;
+        return 1;
+    }
 
     for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
-        const float *u = sy_trig_table[(SY_TRIG_TABLE_SIZE / 2 + j * stride) % SY_TRIG_TABLE_SIZE];
+        /* theta_j = -pi + j 2 pi / J is table entry (J / 2 + j) stride mod the table */
+        const int entry = (j < SY_EXPLORE_BEARINGS / 2 ? j + SY_EXPLORE_BEARINGS / 2
+                                                       : j - SY_EXPLORE_BEARINGS / 2) *
+                          stride;
+        const float *u = sy_trig_table[entry];
         const float theta = -SY_PI + (float)j * (SY_TWO_PI / (float)SY_EXPLORE_BEARINGS);
         float off = theta - yaw;
         off = off > SY_PI ? off - SY_TWO_PI : off;
         off = off <= -SY_PI ? off + SY_TWO_PI : off;
         const float clear = fabsf(off) <= sigma ? 1.0f : state->explore_clear[j] * decay;
-        const float vu = vx * u[0] + vy * u[1];
-        const float h = base - zeta_w2 * vu - vu * vu * inv_rho - (mx * u[0] + my * u[1]);
-        float x = -pp->gamma * h;
-        x = x < SY_RISK_EXP_MAX ? x : SY_RISK_EXP_MAX;
+        float value = 0.0f;
+        if (clear < 1.0f) { /* in view: seen clear now, no exploration value */
+            const float vu = vx * u[0] + vy * u[1];
+            const float h = base - zeta_w2 * vu - vu * vu * inv_rho - (mx * u[0] + my * u[1]);
+            float x = -gamma * h;
+            x = x < SY_RISK_EXP_MAX ? x : SY_RISK_EXP_MAX;
+            value = (1.0f - clear) * scale * sy_exp_fast(x);
+        }
         work->explore_clear[j] = clear;
-        work->perception_in.explore_h[j] = (1.0f - clear) * scale * sy_exp_fast(x);
+        work->perception_in.explore_h[j] = value;
     }
     work->flags |= SY_CONTROLLER_EXPLORED;
+    return 0;
 }
 
 /* The safety-aware search alone: the deepest call chain of the step, kept in
@@ -764,8 +773,7 @@ sy_status_t sy_controller_step(const sy_controller_params_t *params, sy_controll
     work->flags = 0;
     work->status = SY_OK;
     if (sy_ctrl_fold(work, sy_ctrl_rows(params, state, work, in)) ||
-        (params->yaw_method == SY_YAW_SAFETY_EXPLORE ? (sy_ctrl_explore(params, state, work, in), 0)
-                                                     : 0) ||
+        (params->yaw_method == SY_YAW_SAFETY_EXPLORE && sy_ctrl_explore(params, state, work, in)) ||
         sy_ctrl_yaw_done(params, work,
                          params->yaw_method == SY_YAW_SAFETY_AWARE ||
                                  params->yaw_method == SY_YAW_SAFETY_EXPLORE

@@ -928,12 +928,37 @@ static SY_NOINLINE void add_explore(sy_perception_work_t *work)
 {
     const float *e = work->explore_h;
     const int m = work->grid_nodes;
-    const float per_node = (float)SY_EXPLORE_BEARINGS / (float)m; /* bearings per node */
-    for (int i = 0; i < m; i++) {
-        float value, slope;
-        explore_at(e, (float)i * per_node, &value, &slope);
-        work->h[i] += value;
-        work->dh[i] += slope;
+    const int per_bearing = m / SY_EXPLORE_BEARINGS;
+    if (per_bearing * SY_EXPLORE_BEARINGS == m) {
+        /* H steps dividing 18 deg (9 deg: 2 nodes per bearing): node j k + i sits the
+         * fraction f = i / k past bearing j, so the smoothstep weights repeat per bearing */
+        float s[SY_MAX_GRID / SY_EXPLORE_BEARINGS], ds[SY_MAX_GRID / SY_EXPLORE_BEARINGS];
+        const float inv_k = 1.0f / (float)per_bearing;
+        const float slope_scale = (float)SY_EXPLORE_BEARINGS / SY_TWO_PI;
+        for (int i = 0; i < per_bearing; i++) {
+            const float f = (float)i * inv_k;
+            s[i] = f * f * (3.0f - 2.0f * f);
+            ds[i] = 6.0f * f * (1.0f - f);
+        }
+        float *h = work->h, *dh = work->dh;
+        for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+            const float base = e[j];
+            const float d = e[j + 1 < SY_EXPLORE_BEARINGS ? j + 1 : 0] - base;
+            for (int i = 0; i < per_bearing; i++) {
+                h[i] += base + d * s[i];
+                dh[i] += d * ds[i] * slope_scale; /* as explore_at rounds it */
+            }
+            h += per_bearing;
+            dh += per_bearing;
+        }
+    } else {
+        const float per_node = (float)SY_EXPLORE_BEARINGS / (float)m; /* bearings per node */
+        for (int i = 0; i < m; i++) {
+            float value, slope;
+            explore_at(e, (float)i * per_node, &value, &slope);
+            work->h[i] += value;
+            work->dh[i] += slope;
+        }
     }
     periodic_copies(work);
 }

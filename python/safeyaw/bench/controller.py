@@ -26,11 +26,19 @@ _IN = struct.Struct(f"<iiifff3f3f3f4f3f3f3f3ff{3 * _K}f{3 * _K}f{_K}f{_K}f")
 _OUT = struct.Struct("<if3ff3fii")
 
 #: sy_yaw_method_t: (value, label).
-METHODS = ((0, "safety-aware"), (1, "fixed"), (2, "look-ahead"), (3, "nearest"))
+METHODS = (
+    (0, "safety-aware"),
+    (1, "fixed"),
+    (2, "look-ahead"),
+    (3, "nearest"),
+    (4, "safety-aware-explore"),
+)
 NS = (2, 10, 20)
 #: Issue 3 section 4: N = 2, safety-aware, 9 deg: <= 30,000 cycles (stretch 20,000).
 TARGET_CYCLES = 30_000
 STRETCH_CYCLES = 20_000
+#: Issue 14 section 3: safety-aware-explore, worst state: N = 2 <= 30,000, N = 20 <= 160,000.
+EXPLORE_TARGETS = {2: 30_000, 20: 160_000}
 
 
 @dataclass(frozen=True)
@@ -323,12 +331,21 @@ def target_verdict(rows: list[ControllerRow]) -> str:
         return "  target (N=2 safety-aware <= 30,000 cycles): not measured"
     met = row.cycles_max <= TARGET_CYCLES
     stretch = row.cycles_max <= STRETCH_CYCLES
-    return (
+    lines = [
         f"  target (issue 3: N=2, safety-aware, 9°, <= {TARGET_CYCLES:,d} cycles = "
         f"{TARGET_CYCLES / CLOCK_HZ * 1e6:.0f} us): {'MET' if met else 'NOT MET'}, "
         f"worst {row.cycles_max:,d} cycles ({row.us_max:.1f} us, mean {row.cycles_mean:,.0f}); "
         f"stretch <= {STRETCH_CYCLES:,d}: {'met' if stretch else 'not met'}"
-    )
+    ]
+    for n, target in EXPLORE_TARGETS.items():
+        ex = next((r for r in rows if r.n == n and r.method == "safety-aware-explore"), None)
+        if ex is not None:
+            lines.append(
+                f"  target (issue 14: N={n}, safety-aware-explore, worst state <= {target:,d}): "
+                f"{'MET' if ex.cycles_max <= target else 'NOT MET'}, worst {ex.cycles_max:,d} "
+                f"(mean {ex.cycles_mean:,.0f}, {ex.cases} states)"
+            )
+    return "\n".join(lines)
 
 
 def format_controller_table(rows: list[ControllerRow], cases: int) -> str:
@@ -340,12 +357,12 @@ def format_controller_table(rows: list[ControllerRow], cases: int) -> str:
         "   degr: status > 0 (QP fallback, iteration limit or a clamp, mostly the mixer's yaw "
         "scaling); x371us: mean against "
         "the paper's perception time",
-        f"{'N':>3s} {'yaw method':>12s} {'degr':>4s} {'it max':>6s} {'cycles':>9s} "
+        f"{'N':>3s} {'yaw method':>20s} {'degr':>4s} {'it max':>6s} {'cycles':>9s} "
         f"{'max':>9s} {'us':>7s} {'max us':>7s} {'% 2ms':>6s} {'x371us':>7s} {'5WS cyc':>9s}",
     ]
     for r in rows:
         lines.append(
-            f"{r.n:3d} {r.method:>12s} {r.degraded:4d} {r.iterations_max:6d} "
+            f"{r.n:3d} {r.method:>20s} {r.degraded:4d} {r.iterations_max:6d} "
             f"{r.cycles_mean:9,.0f} {r.cycles_max:9,d} {r.us_mean:7.1f} {r.us_max:7.1f} "
             f"{100 * r.cycles_mean / CLOCK_HZ / BUDGET_S:5.1f}% {r.us_mean / PAPER_US:7.3f} "
             f"{r.cycles_wait_mean:9,.0f}"
