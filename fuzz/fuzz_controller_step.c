@@ -199,10 +199,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
           fmaxf(fabsf(state_before.yaw_rate_rad_s), params.yaw_rate_max_rad_s) * 1.0001f)) {
         fz_fail();
     }
-    for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) { /* confidences stay in [0, 1] */
-        if (!(state.explore_clear[j] >= 0.0f && state.explore_clear[j] <= 1.0f)) {
-            fz_fail();
+    if (params.yaw_method == SY_YAW_SAFETY_EXPLORE) { /* its confidences stay in [0, 1] */
+        for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
+            if (!(state.explore_clear[j] >= 0.0f && state.explore_clear[j] <= 1.0f)) {
+                fz_fail();
+            }
         }
+    } else if (memcmp(state.explore_clear, state_before.explore_clear,
+                      sizeof state.explore_clear) != 0) {
+        fz_fail(); /* the other methods neither read nor write them */
     }
     if (!finite_n(state.mu_prev_m_s2, 3) || !isfinite(state.psi_prev_rad) ||
         state.psi_prev_rad != out.psi_d_rad || state.t_prev_s != in.t_s ||
