@@ -921,7 +921,23 @@ sy_status_t sy_explore_density(const float *explore_h, const float *theta_rad, i
     return SY_OK;
 }
 
-static void periodic_copies(sy_perception_work_t *work);
+SY_INLINE void periodic_copies(sy_perception_work_t *work)
+{
+    const int m = work->grid_nodes;
+    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
+     * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
+     * (one more for rounding); window_dot4 reads 3 nodes past the window. sigma < pi
+     * keeps spans below M, so at most M + 5 copies (the arrays' 2 SY_MAX_GRID + 5). */
+    const float spans = 2.0f * work->half_fov_rad / work->step_rad;
+    const int copies = (spans < (float)m) ? (int)spans + 6 : m + 5;
+    const int once = (copies < m) ? copies : m;
+    memcpy(work->h + m, work->h, (size_t)once * sizeof work->h[0]);
+    memcpy(work->dh + m, work->dh, (size_t)once * sizeof work->dh[0]);
+    for (int j = m; j < copies; j++) { /* windows wider than the turn */
+        work->h[m + j] = work->h[j - m];
+        work->dh[m + j] = work->dh[j - m];
+    }
+}
 
 /* Add E to the H samples of the grid's M nodes, then renew their periodic copies. */
 static SY_NOINLINE void add_explore(sy_perception_work_t *work)
@@ -961,24 +977,6 @@ static SY_NOINLINE void add_explore(sy_perception_work_t *work)
         }
     }
     periodic_copies(work);
-}
-
-static void periodic_copies(sy_perception_work_t *work)
-{
-    const int m = work->grid_nodes;
-    /* Periodic copies, so a window's nodes are contiguous: node M + j is node j. A window
-     * starts below node M and spans at most 2 sigma / step + 1 cells plus its last node
-     * (one more for rounding); window_dot4 reads 3 nodes past the window. sigma < pi
-     * keeps spans below M, so at most M + 5 copies (the arrays' 2 SY_MAX_GRID + 5). */
-    const float spans = 2.0f * work->half_fov_rad / work->step_rad;
-    const int copies = (spans < (float)m) ? (int)spans + 6 : m + 5;
-    const int once = (copies < m) ? copies : m;
-    memcpy(work->h + m, work->h, (size_t)once * sizeof work->h[0]);
-    memcpy(work->dh + m, work->dh, (size_t)once * sizeof work->dh[0]);
-    for (int j = m; j < copies; j++) { /* windows wider than the turn */
-        work->h[m + j] = work->h[j - m];
-        work->dh[m + j] = work->dh[j - m];
-    }
 }
 
 sy_status_t sy_objective_prepare(const sy_pois_t *pois, const sy_sensor_t *sensor,
