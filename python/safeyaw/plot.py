@@ -437,13 +437,15 @@ montecarlo-*.json in FOLDER and writes into --out (default FOLDER):
 
   success_rates.png          collision-free and safe rates per method and profile, 95 %
                              Wilson intervals, the paper's rates marked (its Fig. 3(c, d))
-  trajectories-PROFILE.png   one example flight from above: safety-aware and the best
-                             heuristic on the same obstacles, with the camera's field of
-                             view at intervals (its Fig. 3(a, b))
+  trajectories-PROFILE.png   one example flight from above: safety-aware (the paper's),
+                             safety-aware-explore (ours) and the best heuristic on the same
+                             obstacles, with the camera's field of view at intervals (its
+                             Fig. 3(a, b))
   yaw_barrier-PROFILE.png    the yaw reference and the flown yaw, and the distance to the
                              nearest safe-set boundary over time (its Fig. 5(b, c))
-  mcnemar.json, mcnemar.txt  the exact McNemar test of safety-aware against the best
-                             heuristic per profile and outcome
+  mcnemar.json, mcnemar.txt  exact McNemar tests per profile and outcome: safety-aware and
+                             safety-aware-explore against the best heuristic, and
+                             safety-aware-explore against safety-aware
 
 The example flights are flown again from the stored scenario and seed, and their outcome
 is checked against the stored one (a mismatch means the code changed since the study).
