@@ -309,7 +309,7 @@ sy_status_t sy_ctl_attitude_target_core(const sy_ctl_thrust_params_t *params,
 
 /* Normalised copy of q; 0 if |q|^2 is outside (0.25, 4) or q is not finite.
  * Inlined: it runs twice per attitude step. */
-SY_ALWAYS_INLINE sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
+SY_INLINE sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4])
 {
     float n2, inv;
     int i;
@@ -330,8 +330,7 @@ SY_ALWAYS_INLINE sy_status_t sy_ctl_quat_normalise(const float q[4], float out[4
 }
 
 /* sy_ctl_quat_error without the NULL checks, inlined into the attitude law. */
-SY_ALWAYS_INLINE sy_status_t sy_ctl_quat_error_core(const float q[4], const float q_d[4],
-                                                    float q_e[4])
+SY_INLINE sy_status_t sy_ctl_quat_error_core(const float q[4], const float q_d[4], float q_e[4])
 {
     float a[4], b[4];
     sy_v3_t av, bv, ev;

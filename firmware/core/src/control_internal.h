@@ -10,23 +10,13 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "compiler.h"
 #include "safeyaw/control.h"
-
-#if defined(__GNUC__)
-#define SY_ALWAYS_INLINE static inline __attribute__((always_inline))
-#define SY_PRAGMA(x)     _Pragma(#x)
-/* Write a loop with a constant trip count out: -Os keeps loops rolled, and on
- * the M4 a rolled iteration costs about as much again in counter and branch. */
-#define SY_UNROLL(n) SY_PRAGMA(GCC unroll n)
-#else
-#define SY_ALWAYS_INLINE static inline
-#define SY_UNROLL(n)
-#endif
 
 /* 1 if all n values are finite: x - x is 0 for finite x and NaN otherwise,
  * so one comparison at the end replaces a branch per value. Inlined and
  * written out (n is a constant at every call, at most 36). */
-SY_ALWAYS_INLINE int sy_all_finite(const float *x, int n)
+SY_INLINE int sy_all_finite(const float *x, int n)
 {
     float acc = 0.0f;
     int i;
@@ -39,14 +29,14 @@ SY_ALWAYS_INLINE int sy_all_finite(const float *x, int n)
 
 /* 0 for finite x, NaN otherwise: a sum of these tested once replaces an
  * isfinite test and branch per value (as in sy_all_finite). */
-SY_ALWAYS_INLINE float sy_nan_unless_finite(float x)
+SY_INLINE float sy_nan_unless_finite(float x)
 {
     return x - x;
 }
 
 /* The bit pattern of *x: compared as integers, two floats cost two pipelined
  * LDRs and an EOR on the M4 instead of two VLDRs, a VCMP and a VMRS. */
-SY_ALWAYS_INLINE uint32_t sy_f32_bits(const float *x)
+SY_INLINE uint32_t sy_f32_bits(const float *x)
 {
     uint32_t u;
     memcpy(&u, x, sizeof u);
@@ -62,7 +52,7 @@ sy_status_t sy_symmetric_check_full(const float *m, int n);
  * CLF's P, the inertia J; n a constant <= 6). A bit-for-bit symmetric m (the
  * usual case) has zero asymmetry and needs no largest entry, and its lower
  * triangle is finite if the upper one is. */
-SY_ALWAYS_INLINE sy_status_t sy_symmetric_check(const float *m, int n)
+SY_INLINE sy_status_t sy_symmetric_check(const float *m, int n)
 {
     uint32_t diff = 0;
     float acc = 0.0f;
@@ -90,16 +80,15 @@ SY_ALWAYS_INLINE sy_status_t sy_symmetric_check(const float *m, int n)
 
 /* SY_ERR_NONFINITE if K is not finite. The small parameter checks are
  * inlined: the step runs each once, where a call costs a good part of it. */
-SY_ALWAYS_INLINE sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params)
+SY_INLINE sy_status_t sy_ctl_position_params_check(const sy_ctl_position_params_t *params)
 {
     return sy_all_finite(&params->k[0][0], 18) ? SY_OK : SY_ERR_NONFINITE;
 }
 
 /* e = [r_d - r; v_d - v], the tracking error of eq. LQR and of the CLF row:
  * computed once per step for both cores. */
-SY_ALWAYS_INLINE void sy_ctl_tracking_error(const float r_m[3], const float v_m_s[3],
-                                            const float r_d_m[3], const float v_d_m_s[3],
-                                            float e[6])
+SY_INLINE void sy_ctl_tracking_error(const float r_m[3], const float v_m_s[3], const float r_d_m[3],
+                                     const float v_d_m_s[3], float e[6])
 {
     int i;
     SY_UNROLL(3)
@@ -116,7 +105,7 @@ sy_status_t sy_ctl_position_core(const sy_ctl_position_params_t *params, const f
                                  const float a_d_m_s2[3], float mu_d_m_s2[3]);
 
 /* The thrust-parameter checks of sy_ctl_attitude_target. */
-SY_ALWAYS_INLINE sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
+SY_INLINE sy_status_t sy_ctl_thrust_params_check(const sy_ctl_thrust_params_t *p)
 {
     if (!(sy_nan_unless_finite(p->mass_kg) + sy_nan_unless_finite(p->gravity_m_s2) +
               sy_nan_unless_finite(p->tilt_max_rad) +
@@ -146,7 +135,7 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
                                  sy_ctl_attitude_out_t *out);
 
 /* The mixer-parameter checks of sy_ctl_mix. */
-SY_ALWAYS_INLINE sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
+SY_INLINE sy_status_t sy_ctl_mixer_params_check(const sy_ctl_mixer_params_t *params)
 {
     if (!(sy_nan_unless_finite(params->arm_m) + sy_nan_unless_finite(params->thrust_to_torque_m) +
               sy_nan_unless_finite(params->thrust_max_n) ==

@@ -21,25 +21,19 @@
 _Static_assert(SY_TRIG_TABLE_SIZE % SY_EXPLORE_BEARINGS == 0,
                "exploration bearings must fall on the trig table");
 
-#if defined(__GNUC__)
-#define SY_CTRL_NOINLINE __attribute__((noinline))
-#else
-#define SY_CTRL_NOINLINE
-#endif
-
 #define SY_CTRL_STEPS_MAX (1 << 30)
 
 /* ------------------------------------------------------------------ helpers */
 
 /* (x - x) summed over a 3-vector: 0 if every entry is finite, else NaN. Sums
  * of these replace a test and a branch per value in the input checks. */
-SY_ALWAYS_INLINE float sy_ctrl_nan3(const float *x)
+SY_INLINE float sy_ctrl_nan3(const float *x)
 {
     return (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]);
 }
 
 /* Severity order of the degraded statuses: the more severe one wins. */
-SY_ALWAYS_INLINE int sy_ctrl_rank(sy_status_t s)
+SY_INLINE int sy_ctrl_rank(sy_status_t s)
 {
     switch (s) {
     case SY_OK: return 0;
@@ -49,7 +43,7 @@ SY_ALWAYS_INLINE int sy_ctrl_rank(sy_status_t s)
     }
 }
 
-SY_ALWAYS_INLINE sy_status_t sy_ctrl_worse(sy_status_t a, sy_status_t b)
+SY_INLINE sy_status_t sy_ctrl_worse(sy_status_t a, sy_status_t b)
 {
     return sy_ctrl_rank(b) > sy_ctrl_rank(a) ? b : a;
 }
@@ -164,7 +158,7 @@ static sy_status_t sy_ctrl_check_stage_params(const sy_controller_params_t *p)
     return s;
 }
 
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t *p)
+static SY_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t *p)
 {
     int i;
 
@@ -209,8 +203,8 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_par
     return sy_ctrl_check_stage_params(p);
 }
 
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_state_t *state,
-                                                         const sy_controller_input_t *in)
+static SY_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_state_t *state,
+                                                    const sy_controller_input_t *in)
 {
     const sy_obstacle_set_t *set = &in->obstacles;
 
@@ -249,7 +243,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_sta
 
 /* The input checks of obstacle k. Fused into the row loop, which loads the
  * same values right after. */
-SY_ALWAYS_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set, int k)
+SY_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set, int k)
 {
     if (!(sy_ctrl_nan3(set->position_m[k]) + sy_ctrl_nan3(set->velocity_mps[k]) +
               sy_ctrl_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
@@ -284,10 +278,10 @@ static sy_status_t sy_ctrl_rows_error(const sy_obstacle_set_t *set, int from, sy
 
 /* ------------------------------------------------ stage 1-3: rows, h, pois */
 
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
-                                                 const sy_controller_state_t *state,
-                                                 sy_controller_work_t *work,
-                                                 const sy_controller_input_t *in)
+static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
+                                            const sy_controller_state_t *state,
+                                            sy_controller_work_t *work,
+                                            const sy_controller_input_t *in)
 {
     const sy_obstacle_set_t *set = &in->obstacles;
     sy_perception_input_t *pin = &work->perception_in;
@@ -364,10 +358,9 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p
  * that follows; a bad rho or sigma there fails the step before anything of
  * this stage is committed. */
 /* Returns 1 if the step must stop (an error, kept in work->status). */
-static SY_CTRL_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
-                                            const sy_controller_state_t *state,
-                                            sy_controller_work_t *work,
-                                            const sy_controller_input_t *in)
+static SY_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
+                                       const sy_controller_state_t *state,
+                                       sy_controller_work_t *work, const sy_controller_input_t *in)
 {
     const sy_perception_params_t *pp = &p->perception;
     const float rho = pp->sensor.range_m, sigma = pp->sensor.half_fov_rad;
@@ -434,17 +427,17 @@ static SY_CTRL_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
 
 /* The safety-aware search alone: the deepest call chain of the step, kept in
  * a stage of its own with a minimal frame. */
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_perceive(const sy_controller_params_t *p,
-                                                     float psi_prev, sy_controller_work_t *work)
+static SY_NOINLINE sy_status_t sy_ctrl_perceive(const sy_controller_params_t *p, float psi_prev,
+                                                sy_controller_work_t *work)
 {
     return sy_perception_step(&p->perception, &work->perception_in, psi_prev, &work->perception,
                               &work->yaw);
 }
 
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
-                                                const sy_controller_state_t *state,
-                                                sy_controller_work_t *work,
-                                                const sy_controller_input_t *in)
+static SY_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
+                                           const sy_controller_state_t *state,
+                                           sy_controller_work_t *work,
+                                           const sy_controller_input_t *in)
 {
     const sy_obstacle_set_t *set = &in->obstacles;
     float psi = state->psi_prev_rad;
@@ -486,9 +479,9 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
 /* ----------------------------------------------- stage 4b: yaw shaping */
 
 /* psi_cmd and its rate after one step towards psi_d (controller.h 4b). */
-static SY_CTRL_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
-                                               const sy_controller_state_t *state,
-                                               sy_controller_work_t *work, float t_s)
+static SY_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
+                                          const sy_controller_state_t *state,
+                                          sy_controller_work_t *work, float t_s)
 {
     const float a = p->yaw_accel_max_rad_s2;
     float dt = state->t_prev_s >= 0.0f ? t_s - state->t_prev_s : 0.0f;
@@ -522,9 +515,9 @@ static SY_CTRL_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
 
 /* ------------------------------------------ stage 5: LQR, CLF row and QP */
 
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t *p,
-                                                   sy_controller_work_t *work,
-                                                   const sy_controller_input_t *in)
+static SY_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t *p,
+                                              sy_controller_work_t *work,
+                                              const sy_controller_input_t *in)
 {
     sy_qp_problem_t *qp = &work->qp_problem;
     float e[6];
@@ -592,9 +585,9 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t 
 
 /* ---------------------------------------- stage 6: attitude and the mixer */
 
-static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t *p,
-                                                    sy_controller_work_t *work,
-                                                    const sy_controller_input_t *in)
+static SY_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t *p,
+                                               sy_controller_work_t *work,
+                                               const sy_controller_input_t *in)
 {
     sy_status_t status = SY_OK, s;
 
@@ -629,8 +622,7 @@ static SY_CTRL_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t
 /* ---------------------------------------------------------------- commit */
 
 /* min_k h_k at the new mu, min h_k at mu_prev and min B_k. */
-SY_ALWAYS_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n,
-                                     sy_controller_diag_t *diag)
+SY_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n, sy_controller_diag_t *diag)
 {
     float h_min = SY_CONTROLLER_NO_OBSTACLE, hp_min = SY_CONTROLLER_NO_OBSTACLE;
     float b_min = SY_CONTROLLER_NO_OBSTACLE;
@@ -649,10 +641,9 @@ SY_ALWAYS_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n,
     diag->min_barrier_m = b_min;
 }
 
-static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
-                                            const sy_controller_work_t *work,
-                                            const sy_controller_input_t *in,
-                                            sy_controller_output_t *out)
+static SY_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
+                                       const sy_controller_work_t *work,
+                                       const sy_controller_input_t *in, sy_controller_output_t *out)
 {
     sy_controller_diag_t *diag = &out->diag;
     const int filtered = (work->flags & SY_CONTROLLER_FILTER_OFF) == 0;
@@ -716,7 +707,7 @@ static SY_CTRL_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
 
 /* Stage helpers for the dispatcher: fold a stage status into work->status;
  * 1 if the step must stop (negative status, kept in work->status). */
-SY_ALWAYS_INLINE int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
+SY_INLINE int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
 {
     if (s < 0) {
         work->status = s;
@@ -727,8 +718,8 @@ SY_ALWAYS_INLINE int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
 }
 
 /* After the yaw stage: flags, psi_d, and the status folded in. */
-static SY_CTRL_NOINLINE int sy_ctrl_yaw_done(const sy_controller_params_t *params,
-                                             sy_controller_work_t *work, sy_status_t s)
+static SY_NOINLINE int sy_ctrl_yaw_done(const sy_controller_params_t *params,
+                                        sy_controller_work_t *work, sy_status_t s)
 {
     if ((params->yaw_method == SY_YAW_SAFETY_AWARE ||
          params->yaw_method == SY_YAW_SAFETY_EXPLORE) &&

@@ -13,17 +13,9 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "compiler.h"
 #include "safeyaw/config.h"
 #include "trig_table.h"
-
-/* The M4 build uses -Os, which would leave these helpers out of line in the hot loops. */
-#if defined(__GNUC__)
-#define SY_INLINE   static inline __attribute__((always_inline))
-#define SY_NOINLINE __attribute__((noinline)) /* keeps big frames off deep call paths */
-#else
-#define SY_INLINE static inline
-#define SY_NOINLINE
-#endif
 
 #define SY_LN2     0.693147180559945309f
 #define SY_SQRT2   1.41421356237309505f

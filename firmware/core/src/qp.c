@@ -6,19 +6,7 @@
 #include <stdint.h>
 #include <string.h>
 
-/* Small helpers are inlined: they run per value or per row per iteration. */
-#if defined(__GNUC__)
-#define QP_INLINE      static inline __attribute__((always_inline))
-#define QP_UNLIKELY(x) __builtin_expect(!!(x), 0) /* the rare branch out of line */
-#define QP_PRAGMA(x)   _Pragma(#x)
-/* Loops over 3 or 4 coordinates written out: -Os keeps them rolled, and on the
- * M4 the counter and branch cost about as much as the body. */
-#define QP_UNROLL(n) QP_PRAGMA(GCC unroll n)
-#else
-#define QP_INLINE      static inline
-#define QP_UNLIKELY(x) (x)
-#define QP_UNROLL(n)
-#endif
+#include "compiler.h"
 
 /* Row layout of the LDP, for N CBF rows. */
 #define ROW_CLF(n)      (n)
@@ -26,7 +14,7 @@
 #define ROW_LOWER(n, j) ((n) + 4 + (j))
 #define ROW_DELTA(n)    ((n) + 7)
 
-QP_INLINE int qp_finite(float x)
+SY_INLINE int qp_finite(float x)
 {
     return fabsf(x) <= FLT_MAX; /* false for NaN */
 }
@@ -119,7 +107,7 @@ static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t 
 }
 
 /* The bit pattern of *x (for the weight checks below). */
-QP_INLINE uint32_t qp_bits(const float *x)
+SY_INLINE uint32_t qp_bits(const float *x)
 {
     uint32_t u;
     memcpy(&u, x, sizeof u);
@@ -127,11 +115,11 @@ QP_INLINE uint32_t qp_bits(const float *x)
 }
 
 /* sum |x_i|: NaN or inf for any non-finite x_i. */
-QP_INLINE float qp_abs_sum(const float *x, int n)
+SY_INLINE float qp_abs_sum(const float *x, int n)
 {
     float s = 0.0f;
     int i;
-    QP_UNROLL(3)
+    SY_UNROLL(3)
     for (i = 0; i < n; i++) {
         s += fabsf(x[i]);
     }
@@ -141,7 +129,7 @@ QP_INLINE float qp_abs_sum(const float *x, int n)
 /* Top bit set unless lo <= w <= hi, for bit patterns of positive finite
  * bounds (positive floats order as their bit patterns): negative w (sign
  * bit) fails one of the two differences, NaN too. */
-QP_INLINE uint32_t qp_outside(const float *w, uint32_t lo_bits, uint32_t hi_bits)
+SY_INLINE uint32_t qp_outside(const float *w, uint32_t lo_bits, uint32_t hi_bits)
 {
     const uint32_t b = qp_bits(w);
     return (b - lo_bits) | (hi_bits - b);
@@ -172,22 +160,22 @@ static int qp_scalars_ok(const sy_qp_problem_t *p, const sy_qp_settings_t *setti
     return ok && hmax <= SY_QP_H_RATIO_MAX * hmin;
 }
 
-QP_INLINE float qp_dot4(const float *a, const float *b)
+SY_INLINE float qp_dot4(const float *a, const float *b)
 {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
 }
 
-QP_INLINE float qp_norm4(const float *v)
+SY_INLINE float qp_norm4(const float *v)
 {
     return sqrtf(qp_dot4(v, v));
 }
 
-QP_INLINE float qp_max(float a, float b)
+SY_INLINE float qp_max(float a, float b)
 {
     return a > b ? a : b;
 }
 
-QP_INLINE float qp_clamp(float x, float lo, float hi)
+SY_INLINE float qp_clamp(float x, float lo, float hi)
 {
     return x < lo ? lo : (x > hi ? hi : x);
 }
@@ -199,7 +187,7 @@ static int qp_box_infeasible(const sy_qp_problem_t *p, const float *a, float sla
 {
     float lowest = 0.0f;
     int j;
-    QP_UNROLL(4)
+    SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
         const float lo = a[j] * (p->mu_min[j] - p->mu_d[j]);
         const float hi = a[j] * (p->mu_max[j] - p->mu_d[j]);
@@ -234,7 +222,7 @@ static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
         w->dfix[ROW_CLF(0)] =
             (p->b_clf - (g[0] * w->x0[0] + g[1] * w->x0[1] + g[2] * w->x0[2] - w->x0[3])) * inv;
     }
-    QP_UNROLL(4)
+    SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
         const float inv = w->sh[j]; /* 1 / xs_j */
         w->dfix[ROW_UPPER(0, j)] = (p->mu_max[j] - w->x0[j]) * inv;
@@ -251,7 +239,7 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
     const float sh0 = sqrtf(p->h_diag[0]), xs0 = 1.0f / sh0;
     const int iso = p->h_diag[1] == p->h_diag[0] && p->h_diag[2] == p->h_diag[0];
     int k, j;
-    QP_UNROLL(4)
+    SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
         w->x0[j] = p->mu_d[j];
         w->sh[j] = sh0;
@@ -282,7 +270,7 @@ static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax
 static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lift)
 {
     int j;
-    QP_UNROLL(4)
+    SY_UNROLL(4)
     for (j = 0; j < 4; j++) {
         w->x0[j] = j < 3 ? p->mu_d[j] : -lift;
         w->xs[j] = 1.0f;
@@ -295,27 +283,27 @@ static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lif
 }
 
 /* Scale rho_k of CBF row i in the current phase. */
-QP_INLINE float qp_rho(const sy_qp_work_t *w, int i)
+SY_INLINE float qp_rho(const sy_qp_work_t *w, int i)
 {
     return w->rho0 > 0.0f ? w->rho0 : w->rho[i];
 }
 
 /* Unit LDP row i of the current phase. */
-QP_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float *m)
+SY_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float *m)
 {
     int j;
     if (i < p->n_cbf) {
         const float *a = p->a_cbf[i];
         const float r = qp_rho(w, i);
         const float rs = r * w->inv[i];
-        QP_UNROLL(4)
+        SY_UNROLL(3)
         for (j = 0; j < 3; j++) {
             m[j] = a[j] * w->xs[j] * rs;
         }
         m[3] = w->g4 * r;
     } else {
         const int f = i - p->n_cbf;
-        QP_UNROLL(4)
+        SY_UNROLL(4)
         for (j = 0; j < 4; j++) {
             m[j] = f == ROW_CLF(0) ? w->mclf[j] : 0.0f;
         }
@@ -330,7 +318,7 @@ QP_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, fl
 }
 
 /* LDP right-hand side of row i of the current phase. */
-QP_INLINE float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
+SY_INLINE float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
 {
     return i < p->n_cbf ? qp_rho(w, i) * (w->c[i] + w->beta) : w->dfix[i - p->n_cbf];
 }
@@ -379,7 +367,7 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
 /* Append column k of R and Q from the residual of a row (k = current size),
  * and entry k of y = R^-T d_W for its right-hand side d: forward substitution
  * leaves the entries before k as they are. */
-QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho,
+SY_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho,
                          float d)
 {
     int i, j;
@@ -388,7 +376,7 @@ QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc
         rho = SY_QP_TOL_ABS;
     }
     inv = 1.0f / rho;
-    QP_UNROLL(4)
+    SY_UNROLL(4)
     for (j = 0; j < 4; j++) {
         w->q[k][j] = v[j] * inv;
     }
@@ -403,7 +391,7 @@ QP_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc
 
 /* Append row `row` (residual v of its unit row m, rc = Q^T m, right-hand side
  * dr) to the working set. */
-QP_INLINE void qp_push(sy_qp_work_t *w, int row, float dr, const float *v, const float *rc,
+SY_INLINE void qp_push(sy_qp_work_t *w, int row, float dr, const float *v, const float *rc,
                        float rho, float lam)
 {
     const int n = w->n_act;
@@ -467,7 +455,7 @@ static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p, int cbf_only)
  * far and beyond the rounding level of m . u - d, taken from the componentwise
  * size mag (so tiny-weight coordinates are not drowned by heavy ones), and
  * neither in the working set nor set aside (bit row of excl). */
-QP_INLINE void qp_pick(int row, float viol, float mag, unsigned long long excl, float *worst,
+SY_INLINE void qp_pick(int row, float viol, float mag, unsigned long long excl, float *worst,
                        int *add)
 {
     if (viol > *worst && viol > SY_QP_TOL_REL * mag + SY_QP_TOL_ABS && !((excl >> row) & 1ULL)) {
@@ -479,7 +467,7 @@ QP_INLINE void qp_pick(int row, float viol, float mag, unsigned long long excl, 
 /* The box rows of coordinate j at u_j: u_j - dup_j (upper) and -u_j - dlo_j
  * (lower). up + lo = -(dup + dlo) <= 0 (mu_min <= mu_max): once up > worst
  * >= 0, lo cannot be. */
-QP_INLINE void qp_pick_bound(int n, int j, float uj, const float *dfix, unsigned long long excl,
+SY_INLINE void qp_pick_bound(int n, int j, float uj, const float *dfix, unsigned long long excl,
                              float *worst, int *add)
 {
     const float dup = dfix[ROW_UPPER(0, j)], dlo = dfix[ROW_LOWER(0, j)];
@@ -494,7 +482,7 @@ QP_INLINE void qp_pick_bound(int n, int j, float uj, const float *dfix, unsigned
 /* The fixed rows at u: the CLF row in full, the box and delta rows are
  * +-e_j. The rounding level is only needed for a row worse than the worst so
  * far. */
-QP_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsigned long long excl,
+SY_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsigned long long excl,
                              float *worst, int *add)
 {
     const float u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3];
@@ -524,9 +512,8 @@ QP_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsig
  * with c_k above that bound (plus a rounding margin well below the violation
  * threshold, which is >= 8 eps rho_k (|s4| + |c_k + beta|)) are skipped
  * unevaluated. */
-__attribute__((noinline)) static int qp_most_violated(const sy_qp_work_t *w,
-                                                      const sy_qp_problem_t *p,
-                                                      unsigned long long skip, float *worst_out)
+static SY_NOINLINE int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
+                                        unsigned long long skip, float *worst_out)
 {
     const int n = p->n_cbf;
     const float *u = w->u;
@@ -842,7 +829,7 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
 static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float *mu)
 {
     int j;
-    QP_UNROLL(4)
+    SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
         float x = w->x0[j] + w->xs[j] * w->u[j];
         mu[j] = qp_finite(x) ? qp_clamp(x, p->mu_min[j], p->mu_max[j])
@@ -852,7 +839,7 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
 
 /* n_k . (mu - mu_d) - c_k for CBF row k, from the unit slacks: null rows
  * (inv 0, c FLT_MAX) give -FLT_MAX without a branch. */
-QP_INLINE float qp_row_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, int k,
+SY_INLINE float qp_row_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, int k,
                                  const float *dmu)
 {
     const float *a = p->a_cbf[k];
@@ -909,14 +896,14 @@ static void qp_fill_at(const sy_qp_work_t *w, const sy_qp_problem_t *p, const fl
     int n = p->n_cbf;
     int j, k;
     float dv;
-    QP_UNROLL(4)
+    SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
         res->mu[j] = mu[j];
         res->mu_qp[j] = mu[j] - p->mu_d[j];
     }
     dv = p->a_clf[0] * mu[0] + p->a_clf[1] * mu[1] + p->a_clf[2] * mu[2] - p->b_clf;
     res->delta = dv > 0.0f ? dv : 0.0f;
-    QP_UNROLL(6)
+    SY_UNROLL(6)
     for (j = 0; j < 6; j++) {
         res->lambda_box[j] = 0.0f;
     }
@@ -965,8 +952,7 @@ static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float
  * the workspace. A row with c_k < outside (the distance from mu_d to the box)
  * may be violated everywhere in the box (the minimum over the box of
  * n_k . (mu - mu_d) is at most outside): only those rows are tested. */
-__attribute__((noinline)) static int qp_rows(sy_qp_work_t *work, const sy_qp_problem_t *problem,
-                                             float outside)
+static SY_NOINLINE int qp_rows(sy_qp_work_t *work, const sy_qp_problem_t *problem, float outside)
 {
     /* mu_d in registers: the stores to work could alias the problem. */
     const float md0 = problem->mu_d[0], md1 = problem->mu_d[1], md2 = problem->mu_d[2];
@@ -987,7 +973,7 @@ __attribute__((noinline)) static int qp_rows(sy_qp_work_t *work, const sy_qp_pro
             b_sum += fabsf(b);
             /* Rows of unit length to rounding (as from sy_cbf_row) keep their
              * scale: n_k . mu <= c_k is the same row at any positive scale. */
-            if (QP_UNLIKELY(fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL)) {
+            if (SY_UNLIKELY(fabsf(norm2 - 1.0f) > SY_QP_UNIT_TOL)) {
                 /* max |A_kj| < 1e-9 implies norm2 < 3e-18: only then is the maximum needed. */
                 if (norm2 < 4.0e-18f && fabsf(a0) < SY_QP_NULL_ROW && fabsf(a1) < SY_QP_NULL_ROW &&
                     fabsf(a2) < SY_QP_NULL_ROW) {

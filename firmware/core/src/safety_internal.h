@@ -19,7 +19,7 @@
 /* SY_ERR_NONFINITE or SY_ERR_RANGE (R < 0, zeta < 1, omega_n <= 0), else SY_OK.
  * The small checks are inlined: the step runs each once, where a call costs
  * a good part of the check. */
-SY_ALWAYS_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
+SY_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
 {
     if (!(sy_nan_unless_finite(params->radius_m) + sy_nan_unless_finite(params->zeta) +
               sy_nan_unless_finite(params->omega_n_rad_s) ==
@@ -35,10 +35,10 @@ SY_ALWAYS_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
 /* sy_cbf_row on checked parameters and finite inputs (ac_m_s2 not NULL).
  * Inlined: the step runs it once per obstacle, where the call (seven
  * pointers, three on the stack) costs about a fifth of it again. */
-SY_ALWAYS_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float r_m[3],
-                                             const float v_m_s[3], const float rc_m[3],
-                                             const float vc_m_s[3], const float ac_m_s2[3],
-                                             sy_cbf_row_t *row)
+SY_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float r_m[3],
+                                      const float v_m_s[3], const float rc_m[3],
+                                      const float vc_m_s[3], const float ac_m_s2[3],
+                                      sy_cbf_row_t *row)
 {
     sy_status_t status = SY_OK;
     const sy_v3_t ac = sy_v3_load(ac_m_s2);
