@@ -1,12 +1,14 @@
 """cffi (API mode) build of the safeyaw C core as ``safeyaw._core``.
 
 The cdef is the part of each public header between ``SY_CDEF_BEGIN`` and
-``SY_CDEF_END``; array sizes named by integer macros of ``config.h`` are replaced
-by their values (cffi's API mode then checks every struct layout against the
-compiler's). Every ``firmware/core/src/*.c`` is compiled in, and so is the simulator's
-compiled plant and closed loop (``python/safeyaw/sim/_plant.c``, float64 simulation code
-that is never flown; its cdef block is in ``_plant.h`` beside it), which calls the core's
-tracks and controller.
+``SY_CDEF_END``; array sizes named by integer macros of ``config.h``, or of the header
+itself, are replaced by their values (cffi's API mode then checks every struct layout
+against the compiler's). Every ``firmware/core/src/*.c`` is compiled in, and so are the
+simulator's compiled plant and closed loop (``python/safeyaw/sim/_plant.c``, float64
+simulation code that is never flown; its cdef block is in ``_plant.h`` beside it), which
+call the core's tracks and controller, and the app's firmware-independent adapter
+(``firmware/app/src/sy_adapter.c``) with its host shim (``firmware/app/host``), which the
+udp fake runs.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ SOURCES = sorted((CORE / "src").glob("*.c"))
 SIM = ROOT / "python" / "safeyaw" / "sim"
 SIM_HEADER = SIM / "_plant.h"
 SIM_SOURCES = [SIM / "_plant.c"]
+# The app's firmware-independent adapter (the udp fake runs it) and its host shim.
+APP = ROOT / "firmware" / "app"
+APP_HEADERS = [APP / "src" / "sy_adapter.h", APP / "host" / "sy_shim_host.h"]
+APP_SOURCES = [APP / "src" / "sy_adapter.c", APP / "host" / "sy_shim_host.c"]
 
 _CDEF_BLOCK = re.compile(r"/\* SY_CDEF_BEGIN \*/(.*?)/\* SY_CDEF_END \*/", re.S)
 _MACRO_SIZE = re.compile(r"\[([^\]]*[A-Za-z_][^\]]*)\]")
@@ -57,8 +63,10 @@ def cdef_source() -> str:
     """Concatenate the cdef blocks of all public headers, in include order."""
     macros = {k: int(v) for k, v in _INT_DEFINE.findall((INCLUDE / "safeyaw/config.h").read_text())}
     blocks = []
-    for header in [*HEADERS, SIM_HEADER]:
-        for block in _CDEF_BLOCK.findall(header.read_text()):
+    for header in [*HEADERS, SIM_HEADER, *APP_HEADERS]:
+        text = header.read_text()
+        macros.update((k, int(v)) for k, v in _INT_DEFINE.findall(text))  # its own sizes
+        for block in _CDEF_BLOCK.findall(text):
             code = _COMMENT.sub("", block)
             blocks.append(_MACRO_SIZE.sub(lambda m: _array_size(m, macros), code))
     return "\n".join(blocks)
@@ -74,9 +82,21 @@ def make_builder(absolute_paths: bool = False) -> FFI:
     builder.cdef(cdef_source())
     builder.set_source(
         "safeyaw._core",
-        "\n".join([*(f'#include "safeyaw/{h.name}"' for h in HEADERS), '#include "_plant.h"']),
-        sources=[path(s) for s in [*SOURCES, *SIM_SOURCES]],
-        include_dirs=[path(INCLUDE), path(CORE / "src"), path(SIM)],
+        "\n".join(
+            [
+                *(f'#include "safeyaw/{h.name}"' for h in HEADERS),
+                '#include "_plant.h"',
+                *(f'#include "{h.name}"' for h in APP_HEADERS),
+            ]
+        ),
+        sources=[path(s) for s in [*SOURCES, *SIM_SOURCES, *APP_SOURCES]],
+        include_dirs=[
+            path(INCLUDE),
+            path(CORE / "src"),
+            path(SIM),
+            path(APP / "src"),
+            path(APP / "host"),
+        ],
         extra_compile_args=["-std=c99", "-O2", "-fno-fast-math", "-ffp-contract=off"],
         libraries=["m"],
     )

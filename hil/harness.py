@@ -65,7 +65,7 @@ __all__ = [
     "run",
 ]
 
-_USER = "g_ctl.user."
+_USER = "g_app.ctl.user."
 TRACK_TIMEOUT_PARAM = "syCtl.trkTimeout"
 
 

@@ -18,7 +18,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 APP = ROOT / "firmware" / "app"
-ADAPTER = APP / "src" / "safeyaw_app.c"
+ADAPTER = APP / "src" / "safeyaw_app.c"  # the glue: the PARAM/LOG tables
+ADAPTER_LOGIC = APP / "src" / "sy_adapter.h"  # the structs they point into
 CORE_INCLUDE = ROOT / "firmware" / "core" / "include" / "safeyaw"
 # log.c / param_logic.c: strlen(name) + strlen(group) + 2 > 26 asserts at boot.
 NAME_LIMIT = 24
@@ -46,7 +47,10 @@ def _field_types() -> dict[str, set[str]]:
     """C type(s) of every struct member name in the core headers and the adapter."""
     types: dict[str, set[str]] = {}
     decl = re.compile(r"^\s*(float|int|int32_t|uint32_t|uint16_t|uint8_t)\s+([\w\s,\[\]]+);", re.M)
-    texts = [p.read_text() for p in sorted(CORE_INCLUDE.glob("*.h"))] + [_source()]
+    texts = [p.read_text() for p in sorted(CORE_INCLUDE.glob("*.h"))] + [
+        _source(),
+        ADAPTER_LOGIC.read_text(),
+    ]
     for text in texts:
         for m in decl.finditer(text):
             for name in m.group(2).split(","):
@@ -104,8 +108,8 @@ def test_every_knob_has_a_param():
     missing = [k for k in knobs if not any(a.endswith(k) for a in fields)]
     assert not missing, f"knobs without a PARAM: {missing}"
     # They point into the staged PARAM copy, never the set the controller flies.
-    ctl = [a for a in fields if a.startswith("g_ctl.")]
-    assert ctl and all(a.startswith("g_ctl.user.") for a in ctl)
+    ctl = [a for a in fields if a.startswith("g_app.ctl.")]
+    assert ctl and all(a.startswith("g_app.ctl.user.") for a in ctl)
 
 
 def test_every_required_log():
@@ -127,8 +131,8 @@ def test_every_required_log():
         "cyc_p99",
         "cyc_max",
     ]:
-        assert f"g_diag.{field}" in addresses, field
-    assert all(a.startswith("g_diag.") for a in addresses), "logs read the diagnostics only"
+        assert f"g_app.diag.{field}" in addresses, field
+    assert all(a.startswith("g_app.diag.") for a in addresses), "logs read the diagnostics only"
 
 
 @pytest.mark.parametrize("kind", ["PARAM", "LOG"])
@@ -161,7 +165,8 @@ def test_params_and_logs_at_the_bottom():
 
 
 def test_adapter_contract():
-    src = _source()
+    glue = _source()
+    logic = (APP / "src" / "sy_adapter.c").read_text()
     for needle in [
         "void controllerOutOfTreeInit(void)",
         "bool controllerOutOfTreeTest(void)",
@@ -169,29 +174,38 @@ def test_adapter_contract():
         "void appMain(void)",
         "RATE_DO_EXECUTE(SY_APP_RATE_HZ",
         "control->controlMode = controlModeForceTorque;",
-        "sy_controller_step(",
-        "sy_tracks_predict(",
-        "sy_protocol_handle(",
-        "sy_protocol_encode(",
+        "sy_adapter_fly(",
+        "sy_adapter_idle(",
+        "sy_adapter_receive(",
         "appchannelReceiveDataPacket(",
         "appchannelSendDataPacket(",
         "usecTimestamp()",
         "DWT->CYCCNT",
     ]:
-        assert needle in src, needle
-    assert re.search(r"#define SY_APP_RATE_HZ\s+500\b", src)
-    # The stabilizer side never waits for the lock.
-    assert "xSemaphoreTake(g_shared.lock, 0)" in src
+        assert needle in glue, needle
+    # The core is called from the adapter only, which calls no firmware function.
+    for needle in ["sy_controller_step(", "sy_tracks_predict(", "sy_protocol_handle(",
+                   "sy_protocol_encode(", "sy_protocol_replay_input("]:  # fmt: skip
+        assert needle in logic and needle not in glue, needle
+    includes = re.findall(r'#include [<"]([^>"]+)[>"]', logic)
+    assert includes == ["sy_adapter.h", "math.h", "string.h"], includes
+    assert re.search(r"#define SY_APP_RATE_HZ\s+SY_ADAPTER_RATE_HZ\b", glue)
+    # The stabilizer side never waits for the lock: its shim call passes NO_WAIT,
+    # which the firmware shim turns into a zero timeout.
+    assert "xSemaphoreTake(shim->lock, wait ? SY_APP_LOCK_WAIT : 0)" in glue
+    fly = logic[logic.index("void sy_adapter_fly(") :]
+    fly = fly[: fly.index("\n}\n")]
+    assert "sy_shim_lock(a->shim, SY_SHIM_NO_WAIT)" in fly and "SY_SHIM_WAIT)" not in fly
     # controlMode is written before the rate gate, i.e. on every tick.
-    body = src[src.index("void controllerOutOfTree(control_t") :]
+    body = glue[glue.index("void controllerOutOfTree(control_t") :]
     assert body.index("controlModeForceTorque") < body.index("RATE_DO_EXECUTE")
     # No blocking calls on the stabilizer side.
     ctl = body[: body.index("/* ---- app task")]
     for blocking in ["vTaskDelay", "portMAX_DELAY", "appchannelReceive", "DEBUG_PRINT"]:
         assert blocking not in ctl, blocking
     # Unit conversions are present: deg -> rad for the gyro, the quaternion reorder.
-    assert re.search(r"gyro\.x \* SY_APP_DEG2RAD", src)
-    assert "in->q[0] = state->attitudeQuaternion.w;" in src
+    assert re.search(r"gyro\.x \* SY_APP_DEG2RAD", glue)
+    assert "in->q[0] = state->attitudeQuaternion.w;" in glue
 
 
 def test_oot_folder_convention():
@@ -203,9 +217,10 @@ def test_oot_folder_convention():
     assert "CONFIG_APP_ENABLE=y" in config and "CONFIG_CONTROLLER_OOT=y" in config
     kbuild = (APP / "src" / "Kbuild").read_text()
     assert "$(src)/../../core" in kbuild and "$(SY_CORE_DIR)/src/%.c" in kbuild
-    # The core is compiled in place: the only C source in the app is the adapter.
+    # The core is compiled in place: the app's own C is the glue and the adapter.
     sources = sorted(p.name for p in (APP / "src").glob("*.[ch]"))
-    assert sources == ["safeyaw_app.c"], sources
+    assert sources == ["safeyaw_app.c", "sy_adapter.c", "sy_adapter.h"], sources
+    assert "obj-y += safeyaw_app.o" in kbuild and "obj-y += sy_adapter.o" in kbuild
     ignore = (APP / ".gitignore").read_text()
     assert "/build/" in ignore and "/src/*.o" in ignore
 

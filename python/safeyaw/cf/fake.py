@@ -17,14 +17,16 @@ the CRTP services cflib's connection sequence and the safeyaw tools use:
   persistent store/state/clear (v2 forms; the store is in memory). Commander,
   high-level commander, localization and console packets are accepted and ignored.
 
-Behind it, :class:`FakeApp` runs the host-compiled app logic of
-``firmware/app/src/safeyaw_app.c`` through :mod:`safeyaw.core`: app-channel packets go
-through the same ``sy_protocol_handle`` (decoder, replay rule, obstacle tracks) and are
-answered with the same ``sy_protocol_encode`` ACK; the "stabilizer" tick runs the same
-``sy_controller_step`` at 500 Hz with the adapter's param staging (a rejected knob set
-is reverted and counted in ``syApp.paramRej``), the same diagnostics, the same timing
-window (p50/p99/max over 256 steps, refreshed every 100 ms) and the optional telemetry
-packets. Params and logs are the app's names and types (:mod:`safeyaw.cf.names`).
+Behind it, :class:`FakeApp` runs the app's adapter, the C the Crazyflie runs
+(``firmware/app/src/sy_adapter.c``, compiled into :mod:`safeyaw._core` with the host
+shim ``firmware/app/host/sy_shim_host.c``): app-channel packets go through
+``sy_adapter_receive`` (``sy_protocol_handle``: decoder, replay rule, obstacle tracks;
+the ACK), and the "stabilizer" tick runs ``sy_adapter_fly`` at 500 Hz: the param staging
+(a rejected knob set is reverted and counted in ``syApp.paramRej``), the diagnostics,
+the timing window (p50/p99/max over 256 steps, refreshed every 100 ms) and the optional
+telemetry packets. The fake's Python is only what the firmware glue
+(``safeyaw_app.c``) is on the Crazyflie: the state and setpoint, the controller
+selection, the task loop. Params and logs are the app's names and types (:mod:`safeyaw.cf.names`).
 
 Beside the app's, the fake serves the crazyflie-firmware entries cfclient and common
 scripts read (``names.FIRMWARE_PARAMS`` / ``FIRMWARE_LOGS``, each with the firmware
@@ -95,7 +97,7 @@ from safeyaw.cf.names import (
     FirmwareEntry,
     resolve,
 )
-from safeyaw.cf.protocol import REPLAY_FRESH
+from safeyaw.cf.protocol import MTU
 
 __all__ = [
     "VALUE_SOURCES",
@@ -110,11 +112,9 @@ __all__ = [
 CRTP_PROTOCOL_VERSION = 12  # >= 4: TOC and param v2, as current firmware
 PORT_PARAM, PORT_MEM, PORT_LOG, PORT_PLATFORM, PORT_LINK = 2, 4, 5, 13, 15
 APP_CHANNEL = 2
-STEP_HZ = 500  # SY_APP_RATE_HZ
-TIMING_WINDOW = 256  # SY_APP_WINDOW
-STATS_PERIOD_S = 0.1  # SY_APP_STATS_MS
-G_M_S2 = 9.81  # SY_APP_G_M_S2
-HOLD_STEPS = 25  # SY_APP_HOLD_STEPS: a failed step holds the last command this long
+STEP_HZ = 500  # SY_ADAPTER_RATE_HZ (sy_adapter.h; tests/test_adapter.py checks these)
+STATS_PERIOD_S = 0.1  # SY_ADAPTER_STATS_MS
+G_M_S2 = 9.81  # SY_ADAPTER_G_M_S2
 LOG_MAX_BLOCKS, LOG_MAX_OPS = 16, 128  # log.c capacities
 # What the platform service's version commands answer (platformservice.c): the tag a
 # production build reports for V_STAG, and platform_cf2.c's device type name.
@@ -211,25 +211,8 @@ class ScriptedFlight:
         return self.vbat_full_v + f * (self.vbat_empty_v - self.vbat_full_v)
 
 
-class _Diag:
-    """``sy_app_diag_t``: what the app's logs read."""
-
-    def __init__(self) -> None:
-        for name in (
-            "psi_d_rad", "psi_cmd_rad", "gamma_max", "delta", "min_h_m_s2", "cbf_relax",
-            "acc_z_m_s2",
-        ):  # fmt: skip
-            setattr(self, name, 0.0)
-        for name in (
-            "qp_status", "status", "qp_iterations", "n_tracks", "lock_miss", "param_rej",
-            "step_err", "rx_ok", "rx_bad", "us", "cycles", "us_p50", "us_p99", "us_max",
-            "cyc_p50", "cyc_p99", "cyc_max",
-        ):  # fmt: skip
-            setattr(self, name, 0)
-
-
 class _Namespace:
-    """Attribute holder for the adapter's statics (``g_ctl``, ``g_cfg``, ...)."""
+    """Attribute holder for the firmware state's groups."""
 
 
 #: Where the fake takes each firmware value from (by field of :class:`FirmwareState`);
@@ -469,7 +452,13 @@ def _pack(fmt: str, value: float | int) -> bytes:
 
 
 class FakeApp:
-    """The app's logic (``safeyaw_app.c``) on the host core; see the module docstring.
+    """The app on the host: the adapter's C (``firmware/app/src/sy_adapter.c``, the code
+    the Crazyflie app runs, compiled into :mod:`safeyaw._core` with its host shim) plus
+    this glue, which stands in for the firmware's: the scripted pose as the state and
+    setpoint, the controller selection, and the firmware values of :class:`FirmwareState`.
+
+    ``ctl``, ``cfg``, ``diag`` and ``tracks`` are the adapter's own structs (cffi), so
+    the params and logs read and write the memory the C steps with.
 
     Parameters
     ----------
@@ -492,236 +481,83 @@ class FakeApp:
         self._ffi, self._lib = ffi, lib
         self.flight = ScriptedFlight() if flight is None else flight
         self.installed = installed
-        ctl = _Namespace()
-        # keep the owning pointers: the [0] structs are what the PARAM addresses name
-        ctl.user_p = ffi.new("sy_controller_params_t *", lib.sy_controller_params_default())
-        ctl.active_p = ffi.new("sy_controller_params_t *", ctl.user_p[0])
-        ctl.user, ctl.active = ctl.user_p[0], ctl.active_p[0]
-        ctl.state = ffi.new("sy_controller_state_t *")
-        ctl.work = ffi.new("sy_controller_work_t *")
-        ctl.input = ffi.new("sy_controller_input_t *")
-        ctl.out = ffi.new("sy_controller_output_t *")
-        self.ctl = ctl
-        self.cfg = _Namespace()
-        self.cfg.telemetry_ms = 0
-        self.cfg.track_timeout_s = float(lib.sy_tracks_params_default().timeout_s)
-        self.diag = _Diag()
+        self.shim = ffi.new("sy_shim_t *")
+        lib.sy_shim_host_set_time_us(self.shim, 0)
+        self.adapter = ffi.new("sy_adapter_t *")
+        lib.sy_adapter_init(self.adapter, self.shim)
+        lib.sy_adapter_controller_init(self.adapter)
+        lib.sy_adapter_reset(self.adapter, self.flight.yaw_rad)
+        app = self.adapter[0]
+        self.ctl, self.cfg, self.diag, self.tracks = app.ctl, app.cfg, app.diag, app.tracks
         self.firmware = FirmwareState(decks)
-        self.tracks = ffi.new("sy_tracks_t *")
-        self.protocol = ffi.new("sy_protocol_state_t *")
-        self.telemetry = ffi.new("sy_msg_telemetry_t *")
-        lib.sy_tracks_init(
-            self.tracks, ffi.new("sy_tracks_params_t *", lib.sy_tracks_params_default())
-        )
-        lib.sy_protocol_state_init(self.protocol)
-        self._running = False
-        self._control = (0.0, 0.0, 0.0, 0.0)  # thrustSi [N], torque x, y, z [N m]
-        self._fail_run = 0
-        self._reply_seq = 0
-        self._timing_us: list[int] = []
-        self._timing_cycles: list[int] = []
-        self._timing_count = 0
-        self.replay_state = ffi.new("sy_controller_state_t *")
-        self._replay_step = ffi.new("sy_msg_replay_step_t *")
-        self._replay_results: list[object] = []  # posted, not yet sent
-        self._reset_state(0.0)
-        self.roots = {
-            "g_ctl": ctl,
-            "g_cfg": self.cfg,
-            "g_diag": self.diag,
-            "firmware": self.firmware,
-        }
+        self._tx = ffi.new("uint8_t[]", MTU)
+        self.roots = {"g_app": app, "firmware": self.firmware}
 
-    # ---- helpers ----
-
-    def _reset_state(self, yaw_rad: float) -> None:
-        self._lib.sy_controller_state_init(self.ctl.state, yaw_rad)
-
-    def _encode(self, msg: object) -> bytes | None:
-        buf = self._ffi.new("uint8_t[32]")
-        n = self._ffi.new("int *")
-        if self._lib.sy_protocol_encode(msg, buf, 30, n) != 0:
-            return None
-        return bytes(self._ffi.buffer(buf, n[0]))
+    def _packet(self, length: int) -> bytes | None:
+        return bytes(self._ffi.buffer(self._tx, length)) if length > 0 else None
 
     # ---- app task ----
 
     def receive(self, packet: bytes, now_s: float) -> list[bytes]:
-        """One app-channel packet (``appMain``'s loop body); returns the replies."""
-        ffi, lib = self._ffi, self._lib
-        ack = ffi.new("sy_message_t *")
-        buf = ffi.new("uint8_t[]", max(len(packet), 1))
-        ffi.memmove(buf, packet, len(packet))
-        status = lib.sy_protocol_handle(
-            self.protocol, buf, len(packet), self.tracks, now_s, self._reply_seq, ack
+        """One app-channel packet (``sy_adapter_receive``); returns the replies."""
+        length = self._lib.sy_adapter_receive(
+            self.adapter, packet, len(packet), now_s, self._tx, len(self._tx)
         )
-        if status == lib.SY_ERR_PROTOCOL:
-            self.diag.rx_bad += 1
-        else:
-            self.diag.rx_ok += 1
-        replies = []
-        if ack.type == lib.SY_MSG_ACK:
-            data = self._encode(ack)
-            if data is not None:
-                replies.append(data)
-                self._reply_seq = (self._reply_seq + 1) & 0xFFFF
-        return replies
+        reply = self._packet(length)
+        return [] if reply is None else [reply]
 
     def apply_track_timeout(self) -> None:
-        """``applyTrackTimeout``: a changed ``syCtl.trkTimeout`` goes into the table, an
-        invalid one is reverted and counted in ``syApp.paramRej``."""
-        want, have = float(self.cfg.track_timeout_s), float(self.tracks.params.timeout_s)
-        if want == have:
-            return
-        if not (math.isfinite(want) and 0.0 < want <= 1e4):  # SY_TRACK_TIMEOUT_MAX_S
-            self.cfg.track_timeout_s = have
-            self.diag.param_rej += 1
-            return
-        self.tracks.params.timeout_s = want
+        """A changed ``syCtl.trkTimeout`` into the table (``sy_adapter_apply_track_timeout``)."""
+        self._lib.sy_adapter_apply_track_timeout(self.adapter)
 
     def telemetry_packet(self) -> bytes | None:
-        """The TELEMETRY packet of the latest step (``sendTelemetry``)."""
-        msg = self._ffi.new("sy_message_t *")
-        msg.type = self._lib.SY_MSG_TELEMETRY
-        msg.seq = self._reply_seq
-        msg.telemetry = self.telemetry[0]
-        data = self._encode(msg)
-        if data is not None:
-            self._reply_seq = (self._reply_seq + 1) & 0xFFFF
-        return data
+        """The TELEMETRY packet of the latest step (``sy_adapter_telemetry_packet``)."""
+        return self._packet(
+            self._lib.sy_adapter_telemetry_packet(self.adapter, self._tx, len(self._tx))
+        )
 
     def replay_result_packets(self) -> list[bytes]:
-        """The posted REPLAY_RESULT packets (``sendReplayResult``)."""
-        out = []
-        for result in self._replay_results:
-            msg = self._ffi.new("sy_message_t *")
-            msg.type = self._lib.SY_MSG_REPLAY_RESULT
-            msg.seq = self._reply_seq
-            msg.replay_result = result
-            data = self._encode(msg)
-            if data is not None:
-                out.append(data)
-                self._reply_seq = (self._reply_seq + 1) & 0xFFFF
-        self._replay_results.clear()
-        return out
+        """The posted REPLAY_RESULT packet, if any (``sy_adapter_replay_packet``)."""
+        reply = self._packet(
+            self._lib.sy_adapter_replay_packet(self.adapter, self._tx, len(self._tx))
+        )
+        return [] if reply is None else [reply]
 
     def update_stats(self) -> None:
-        """p50 / p99 / max of the timing window (``windowStats``)."""
-        for ring, prefix in ((self._timing_us, "us"), (self._timing_cycles, "cyc")):
-            if not ring:
-                continue
-            s = sorted(ring)
-            n = len(s)
-            setattr(self.diag, f"{prefix}_p50", s[(n - 1) // 2])
-            setattr(self.diag, f"{prefix}_p99", s[((n - 1) * 99) // 100])
-            setattr(self.diag, f"{prefix}_max", s[-1])
+        """p50 / p99 / max of the timing window (``sy_adapter_update_stats``)."""
+        self._lib.sy_adapter_update_stats(self.adapter)
 
     # ---- stabilizer task ----
 
     def controller_tick(self, now_s: float) -> None:
         """One 500 Hz tick of ``controllerOutOfTree`` with the scripted pose."""
-        ffi, lib, ctl, diag = self._ffi, self._lib, self.ctl, self.diag
+        lib, ctl = self._lib, self.ctl
         r, v = self.flight.pose(now_s)
         fw = self.firmware
+        lib.sy_shim_host_set_time_us(self.shim, int(now_s * 1e6))
         if not self.installed or int(fw.controller) not in (0, CONTROLLER_OOT):
-            self._running = False
+            ctl.running = 0
             fw.update(self.flight, now_s, r, v, None)
             return
-        if not self.flight.flying:  # no setpoint: motors stopped, fresh state
-            self._running = False
-            self._control = (0.0, 0.0, 0.0, 0.0)
-            fw.update(self.flight, now_s, r, v, self._control)
-            self._reset_state(self.flight.yaw_rad)
-            self._replay_tick()
+        if not self.flight.flying:  # no setpoint: motors stopped, fresh state, replay
+            lib.sy_adapter_idle(self.adapter, self.flight.yaw_rad)
+            fw.update(self.flight, now_s, r, v, self._command())
             return
-        diag.acc_z_m_s2 = G_M_S2  # hover: the body z specific force is 1 g
+        self.diag.acc_z_m_s2 = G_M_S2  # hover: the body z specific force is 1 g
         inp = ctl.input
-        inp.t_s = now_s
         inp.r_m, inp.v_m_s = r, v
         half = 0.5 * self.flight.yaw_rad
         inp.q = [math.cos(half), 0.0, 0.0, math.sin(half)]
         inp.w_rad_s = [0.0, 0.0, 0.0]
         inp.r_d_m, inp.v_d_m_s, inp.a_d_m_s2 = r, v, [0.0, 0.0, 0.0]
         inp.has_yaw_d = 0
-        t0 = time.perf_counter_ns()
-        obs = ffi.addressof(inp, "obstacles")
-        if lib.sy_tracks_predict(self.tracks, now_s, obs) < 0:
-            obs.count = 0
-        tel = self.telemetry
-        tel.time_us = int(now_s * 1e6) & 0xFFFFFFFF
-        tel.psi_d_rad, tel.gamma_max = diag.psi_d_rad, diag.gamma_max
-        tel.delta, tel.min_h_m_s2 = diag.delta, diag.min_h_m_s2
-        tel.qp_status, tel.track_count = diag.qp_status, diag.n_tracks
-        tel.compute_us = min(diag.us, 65535)
-        s = self._step_staged(ctl.state, inp, ctl.out)
-        us = (time.perf_counter_ns() - t0) // 1000
-        self._record_timing(int(us), 0)
-        diag.status = s
-        if s >= 0:
-            o = ctl.out
-            self._running = True
-            diag.psi_d_rad, diag.gamma_max = o.psi_d_rad, o.diag.gamma_max
-            diag.psi_cmd_rad = o.psi_cmd_rad
-            diag.delta, diag.min_h_m_s2 = o.diag.delta, o.diag.min_h_m_s2
-            diag.cbf_relax, diag.qp_status = o.diag.cbf_relax, o.diag.qp_status
-            diag.qp_iterations, diag.n_tracks = o.diag.qp_iterations, o.diag.n_obstacles
-            self._control = (o.thrust_n, o.tau_n_m[0], o.tau_n_m[1], o.tau_n_m[2])
-            self._fail_run = 0
-        else:
-            diag.step_err += 1
-            self._fail_run += 1
-            if self._fail_run > HOLD_STEPS:  # the adapter then stops the motors
-                self._control = (0.0, 0.0, 0.0, 0.0)
-        fw.update(self.flight, now_s, r, v, self._control)
+        lib.sy_adapter_fly(self.adapter, now_s)
+        fw.update(self.flight, now_s, r, v, self._command())
 
-    def _step_staged(self, state: object, inp: object, out: object) -> int:
-        """``stepStaged``: a changed knob set is tried first; if the core refuses it the
-        last good set redoes the step and the PARAM targets are restored."""
-        ffi, lib, ctl = self._ffi, self._lib, self.ctl
-        user, active, size = ctl.user_p, ctl.active_p, ffi.sizeof(ctl.user)
-        if ffi.buffer(user)[:] == ffi.buffer(active)[:]:
-            return lib.sy_controller_step(active, state, ctl.work, inp, out)
-        s = lib.sy_controller_step(user, state, ctl.work, inp, out)
-        if s >= 0:
-            ffi.memmove(active, user, size)
-            return s
-        self.diag.param_rej += 1
-        ffi.memmove(user, active, size)
-        return lib.sy_controller_step(active, state, ctl.work, inp, out)
-
-    def _replay_tick(self) -> None:
-        """``replayTick``: run a pending replayed step on the flight's input/output
-        structs (unused while not flying); one thread, so the post never waits."""
-        ffi, lib = self._ffi, self._lib
-        step = self._replay_step
-        s = lib.sy_protocol_replay_input(self.protocol, self.tracks, self.ctl.input, step)
-        if s == lib.SY_ERR_COUNT:
-            return
-        result = ffi.new("sy_msg_replay_result_t *")
-        result.step = step.step
-        if s >= 0:
-            if step.flags & REPLAY_FRESH:
-                lib.sy_controller_state_init(self.replay_state, 0.0)
-            t0 = time.perf_counter_ns()
-            s = self._step_staged(self.replay_state, self.ctl.input, self.ctl.out)
-            result.compute_us = min((time.perf_counter_ns() - t0) // 1000, 65535)
-            if s >= 0:
-                out = self.ctl.out
-                result.qp_status = out.diag.qp_status
-                result.psi_d_rad = out.psi_d_rad
-                result.mu_m_s2 = list(out.mu_m_s2)
-        result.status = max(s, -128)
-        self._replay_results.append(result[0])
-
-    def _record_timing(self, us: int, cycles: int) -> None:
-        if len(self._timing_us) < TIMING_WINDOW:
-            self._timing_us.append(us)
-            self._timing_cycles.append(cycles)
-        else:
-            i = self._timing_count % TIMING_WINDOW
-            self._timing_us[i], self._timing_cycles[i] = us, cycles
-        self._timing_count += 1
-        self.diag.us, self.diag.cycles = us, cycles
+    def _command(self) -> tuple[float, float, float, float]:
+        """thrustSi [N] and torque x, y, z [N m] the adapter holds."""
+        t = self.ctl.torque_n_m
+        return (float(self.ctl.thrust_n), float(t[0]), float(t[1]), float(t[2]))
 
 
 class _LogBlock:

@@ -67,7 +67,7 @@ def full_name(entry: Entry | FirmwareEntry) -> str:
 
 
 def resolve(root: dict[str, object], address: str) -> tuple[object, str | int]:
-    """(container, key) of an adapter address such as ``g_ctl.user.h_diag[0]`` in
+    """(container, key) of an adapter address such as ``g_app.ctl.user.h_diag[0]`` in
     ``root`` (name of the static -> object with the same fields, e.g. cffi structs)."""
     parts = address.replace("]", "").replace("[", ".").split(".")
     obj = root[parts[0]]
@@ -87,7 +87,7 @@ def _entries(kind: str, group: str, rows: list[tuple[str, str, str]]) -> list[En
     return [Entry(group, name, f"{kind}_{ctype}", address) for name, ctype, address in rows]
 
 
-_U = "g_ctl.user."
+_U = "g_app.ctl.user."
 APP_PARAMS: tuple[Entry, ...] = tuple(
     _entries(
         "PARAM",
@@ -146,13 +146,13 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("tiltMax", "FLOAT", _U + "thrust.tilt_max_rad"),
             ("kq", "FLOAT", _U + "attitude.k_q_per_s2"),
             ("kw", "FLOAT", _U + "attitude.k_w_per_s"),
-            ("telemMs", "UINT16", "g_cfg.telemetry_ms"),
-            ("trkTimeout", "FLOAT", "g_cfg.track_timeout_s"),
+            ("telemMs", "UINT16", "g_app.cfg.telemetry_ms"),
+            ("trkTimeout", "FLOAT", "g_app.cfg.track_timeout_s"),
         ],
     )
 )
 
-_D = "g_diag."
+_D = "g_app.diag."
 APP_LOGS: tuple[Entry, ...] = tuple(
     _entries(
         "LOG",
