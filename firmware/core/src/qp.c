@@ -580,27 +580,23 @@ static int qp_most_violated_at_origin(const sy_qp_work_t *w, const sy_qp_problem
     return add;
 }
 
-/* Dual active-set iteration on min 1/2 |u|^2 s.t. M u <= d (unit rows). On
- * return w->u is the last dual-feasible primal point and w->act/w->lam the
- * working set with its multipliers. warm = 1 starts from the rows in w->act
- * (qp_warm), warm = 2 from their CBF rows only, 0 from the empty set.
- * feasible = 1 for the fallback phases,
- * feasible by construction: a Farkas certificate there is rounding only. */
-static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_iter, int warm,
-                          int feasible, int *iterations)
-{
-    int iter = 0;
-    int origin; /* the first scan is at u = 0 of a cold start (qp_most_violated_at_origin) */
+/* The iteration's bookkeeping between its steps. */
+typedef struct {
     /* u = Q y over the first u_cols columns; -1: u is not of that form (after
      * a warm start or a removal) and is rebuilt at the next iterate. */
     int u_cols;
     /* Rows set aside while the working set is unchanged: dependent rows whose
      * violation is at the rounding level of u (no usable Farkas certificate). */
-    unsigned long long skip = 0ULL;
-    int stall = 0; /* iterations since u last moved beyond rounding */
-    /* Unused columns of R (see the solve below): y = rinv = 0, finite entries
-     * (zeros here, then values of earlier working sets; qp_qr_put writes a
-     * column, qp_remove clears the one it frees). */
+    unsigned long long skip;
+    int stall; /* iterations since u last moved beyond rounding */
+} qp_ldp_state_t;
+
+/* Start: the unused columns of R (see the multipliers below) get y = rinv = 0
+ * and finite entries (zeros here, then values of earlier working sets;
+ * qp_qr_put writes a column, qp_remove clears the one it frees), u = 0, and
+ * the working set from warm (1: the rows in w->act, 2: their CBF rows, 0: empty). */
+SY_INLINE void qp_ldp_start(sy_qp_work_t *w, const sy_qp_problem_t *p, int warm, qp_ldp_state_t *st)
+{
     w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
     w->y[0] = w->y[1] = w->y[2] = w->y[3] = 0.0f;
     w->rinv[0] = w->rinv[1] = w->rinv[2] = w->rinv[3] = 0.0f;
@@ -611,216 +607,256 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         w->n_act = 0;
         w->in_set = 0ULL;
     }
-    u_cols = w->n_act > 0 ? -1 : 0;
-    origin = !warm && w->rho0 > 0.0f; /* (a cold start is the direct solve: beta = 0) */
-    for (;;) {
-        int n = w->n_act;
-        int k, i;
-        int block = -1;
-        float alpha = 1.0f;
-        float scale = 0.0f;
-        float tol;
-        /* An empty working set with u = 0 (a cold start) has nothing to solve. */
-        if (n > 0 || u_cols != 0) {
-            /* Equality-constrained problem on W: R^T y = d_W (y kept by qp_qr_put),
-             * R lam* = -y, u = Q y. From 2 rows on written out for 4 columns: those
-             * from n on have y = rinv = 0 and finite entries, so lam* = 0 there. */
-            float ls[4]; /* lam* */
-            int negative;
-            if (n <= 1) {
-                ls[0] = -w->y[0] * w->rinv[0];
-                ls[1] = ls[2] = ls[3] = 0.0f;
-                tol = SY_QP_TOL_REL * fabsf(ls[0]) + SY_QP_TOL_ABS;
-                negative = ls[0] < -tol;
-            } else {
-                float (*const r)[4] = w->r;
-                const float *ri = w->rinv;
-                const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
-                ls[3] = -y3 * ri[3];
-                ls[2] = (-y2 - r[2][3] * ls[3]) * ri[2];
-                ls[1] = (-y1 - r[1][2] * ls[2] - r[1][3] * ls[3]) * ri[1];
-                ls[0] = (-y0 - r[0][1] * ls[1] - r[0][2] * ls[2] - r[0][3] * ls[3]) * ri[0];
-                scale =
-                    qp_max(qp_max(fabsf(ls[0]), fabsf(ls[1])), qp_max(fabsf(ls[2]), fabsf(ls[3])));
-                tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
-                negative = (ls[0] < -tol) | (ls[1] < -tol) | (ls[2] < -tol) | (ls[3] < -tol);
+    st->u_cols = w->n_act > 0 ? -1 : 0;
+    st->skip = 0ULL;
+    st->stall = 0;
+}
+
+/* Equality multipliers of the working set W (n rows): R^T y = d_W (y kept by
+ * qp_qr_put), R lam_star = -y. From 2 rows on written out for 4 columns: those
+ * from n on have y = rinv = 0 and finite entries, so lam_star = 0 there.
+ * Returns 1 if an entry is negative beyond the tolerance *tol. */
+SY_INLINE int qp_eq_multipliers(const sy_qp_work_t *w, int n, float *lam_star, float *tol)
+{
+    if (n <= 1) {
+        lam_star[0] = -w->y[0] * w->rinv[0];
+        lam_star[1] = lam_star[2] = lam_star[3] = 0.0f;
+        *tol = SY_QP_TOL_REL * fabsf(lam_star[0]) + SY_QP_TOL_ABS;
+        return lam_star[0] < -*tol;
+    }
+    const float (*const r)[4] = w->r;
+    const float *ri = w->rinv;
+    const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
+    lam_star[3] = -y3 * ri[3];
+    lam_star[2] = (-y2 - r[2][3] * lam_star[3]) * ri[2];
+    lam_star[1] = (-y1 - r[1][2] * lam_star[2] - r[1][3] * lam_star[3]) * ri[1];
+    lam_star[0] =
+        (-y0 - r[0][1] * lam_star[1] - r[0][2] * lam_star[2] - r[0][3] * lam_star[3]) * ri[0];
+    const float scale = qp_max(qp_max(fabsf(lam_star[0]), fabsf(lam_star[1])),
+                               qp_max(fabsf(lam_star[2]), fabsf(lam_star[3])));
+    const float t = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
+    *tol = t;
+    return (lam_star[0] < -t) | (lam_star[1] < -t) | (lam_star[2] < -t) | (lam_star[3] < -t);
+}
+
+/* The row of W whose multiplier reaches 0 first on the way from lam to
+ * lam_star (the entries from n on are 0), with the step *alpha; -1 when the
+ * step rounds to a full one. */
+SY_INLINE int qp_blocking_row(const sy_qp_work_t *w, int n, const float *lam_star, float tol,
+                              float *alpha)
+{
+    int block = -1;
+    for (int k = 0; k < n; k++) {
+        if (lam_star[k] < -tol) {
+            const float a = w->lam[k] / (w->lam[k] - lam_star[k]);
+            if (a < *alpha) {
+                *alpha = a;
+                block = k;
             }
-            if (negative) {
-                /* the entries from n on are 0: a blocking row is in W */
-                for (k = 0; k < n; k++) {
-                    if (ls[k] < -tol) {
-                        float a = w->lam[k] / (w->lam[k] - ls[k]);
-                        if (a < alpha) {
-                            alpha = a;
-                            block = k;
-                        }
-                    }
+        }
+    }
+    return block;
+}
+
+/* Dual step: lam moves by alpha towards lam_star (clamped at 0). */
+SY_INLINE void qp_dual_step(sy_qp_work_t *w, int n, const float *lam_star, float alpha)
+{
+    for (int k = 0; k < n; k++) {
+        w->lam[k] += alpha * (lam_star[k] - w->lam[k]);
+        if (w->lam[k] < 0.0f) {
+            w->lam[k] = 0.0f;
+        }
+    }
+}
+
+/* lam_star is dual feasible: it and u = Q y are the new iterate (the entries
+ * from n on are 0). u adds only the columns added since the last iterate,
+ * unless a row left (then y changed from its column on: rebuilt); the stall
+ * count grows while u moves by no more than rounding. */
+SY_INLINE void qp_primal_update(sy_qp_work_t *w, int n, const float *lam_star, qp_ldp_state_t *st)
+{
+    w->lam[0] = lam_star[0] > 0.0f ? lam_star[0] : 0.0f;
+    w->lam[1] = lam_star[1] > 0.0f ? lam_star[1] : 0.0f;
+    w->lam[2] = lam_star[2] > 0.0f ? lam_star[2] : 0.0f;
+    w->lam[3] = lam_star[3] > 0.0f ? lam_star[3] : 0.0f;
+    const int from = st->u_cols < 0 ? 0 : st->u_cols;
+    const float *y = w->y;
+    float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du;
+    for (int k = from; k < n; k++) {
+        const float yk = y[k];
+        u0 += w->q[k][0] * yk;
+        u1 += w->q[k][1] * yk;
+        u2 += w->q[k][2] * yk;
+        u3 += w->q[k][3] * yk;
+    }
+    /* du, |u|: 1-norms (no compare chains; a stall test to a factor 2) */
+    if (st->u_cols >= 0) { /* u0..u3 are the change */
+        du = fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3);
+        u0 += w->u[0];
+        u1 += w->u[1];
+        u2 += w->u[2];
+        u3 += w->u[3];
+    } else {
+        du = fabsf(u0 - w->u[0]) + fabsf(u1 - w->u[1]) + fabsf(u2 - w->u[2]) + fabsf(u3 - w->u[3]);
+    }
+    w->u[0] = u0;
+    w->u[1] = u1;
+    w->u[2] = u2;
+    w->u[3] = u3;
+    st->u_cols = n;
+    st->stall =
+        du <= SY_QP_TOL_NOISE * (fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3)) ? st->stall + 1 : 0;
+}
+
+/* Adding row `add` (slope m_add, right side d_add, violation `worst`) whose
+ * part orthogonal to W is at most rounding (rho) or W is full. m_add = M_W^T c
+ * with R c = Q^T m_add: moving lam_add up by s and lam_W down by s c keeps u
+ * and lowers the dual objective; the step ends where a multiplier reaches 0 and
+ * that row leaves. Repeat (lam_add pending) until m_add is independent of the
+ * working set, then push it. With no positive c_k the ray p = (-c, 1) >= 0,
+ * M^T p = 0, d^T p < 0 is a Farkas certificate: SY_QP_INFEASIBLE, unless the
+ * violation is within the certificate's rounding or the problem is feasible by
+ * construction (the fallback phases), when the row is set aside. */
+SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *w, const sy_qp_problem_t *p, int add,
+                                       float d_add, float worst, int feasible, const float *m_add,
+                                       float *v, float *rc, float rho, qp_ldp_state_t *st)
+{
+    float c[4];
+    float lam_add = 0.0f, noise = 0.0f;
+    int first = 1, block = -1;
+    int n = w->n_act;
+    while (rho <= SY_QP_TOL_DEP || n >= 4) {
+        float scale = 0.0f;
+        for (int k = n - 1; k >= 0; k--) {
+            float acc = rc[k];
+            for (int i = k + 1; i < n; i++) {
+                acc -= w->r[k][i] * c[i];
+            }
+            c[k] = acc * w->rinv[k];
+            if (fabsf(c[k]) > scale) {
+                scale = fabsf(c[k]);
+            }
+        }
+        if (first) {
+            /* Rounding level of the certificate value d_add - c . d_W
+             * (= minus the violation of m_add): the terms and |u|. */
+            noise = fabsf(d_add) + qp_norm4(w->u);
+            for (int k = 0; k < n; k++) {
+                noise += fabsf(c[k] * w->dw[k]);
+            }
+            noise *= SY_QP_TOL_NOISE;
+        }
+        const float tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
+        float alpha = FLT_MAX;
+        block = -1;
+        for (int k = 0; k < n; k++) {
+            if (c[k] > tol) {
+                const float a = w->lam[k] / c[k];
+                if (a < alpha) {
+                    alpha = a;
+                    block = k;
                 }
             }
-            if (block >= 0) { /* (none when the step rounds to a full one) */
-                /* Dual step towards lam*, stopped where a multiplier reaches 0. */
+        }
+        if (block < 0) {
+            break;
+        }
+        first = 0;
+        for (int k = 0; k < n; k++) {
+            w->lam[k] -= alpha * c[k];
+            if (w->lam[k] < 0.0f) {
+                w->lam[k] = 0.0f;
+            }
+        }
+        lam_add += alpha;
+        qp_remove(w, p, block);
+        st->u_cols = -1;
+        n = w->n_act;
+        rho = qp_orth(w, n, m_add, v, rc);
+    }
+    if (block >= 0) {
+        st->skip = 0ULL;
+        qp_push(w, add, d_add, v, rc, rho, lam_add);
+        return SY_OK;
+    }
+    if (!feasible && (lam_add > 0.0f || worst > noise)) {
+        w->extra = add;
+        return SY_QP_INFEASIBLE;
+    }
+    st->skip |= 1ULL << add;
+    return SY_OK;
+}
+
+/* Dual active-set iteration on min 1/2 |u|^2 s.t. M u <= d (unit rows). On
+ * return w->u is the last dual-feasible primal point and w->act/w->lam the
+ * working set with its multipliers. warm = 1 starts from the rows in w->act
+ * (qp_warm), warm = 2 from their CBF rows only, 0 from the empty set.
+ * feasible = 1 for the fallback phases, feasible by construction: a Farkas
+ * certificate there is rounding only. Each iteration either takes a dual step
+ * (a multiplier of W reaches 0: that row leaves) or adds the most violated row. */
+static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_iter, int warm,
+                          int feasible, int *iterations)
+{
+    qp_ldp_state_t st;
+    int iter = 0;
+    /* the first scan is at u = 0 of a cold start (a cold start is the direct
+     * solve, beta = 0: qp_most_violated_at_origin) */
+    int origin = !warm && w->rho0 > 0.0f;
+    qp_ldp_start(w, p, warm, &st);
+    for (;;) {
+        const int n = w->n_act;
+        /* An empty working set with u = 0 (a cold start) has nothing to solve. */
+        if (n > 0 || st.u_cols != 0) {
+            float lam_star[4], tol, alpha = 1.0f;
+            const int negative = qp_eq_multipliers(w, n, lam_star, &tol);
+            const int block = negative ? qp_blocking_row(w, n, lam_star, tol, &alpha) : -1;
+            if (block >= 0) {
                 if (iter >= max_iter) {
                     *iterations = iter;
                     return SY_QP_ITERATION_LIMIT;
                 }
                 iter++;
-                for (k = 0; k < n; k++) {
-                    w->lam[k] += alpha * (ls[k] - w->lam[k]);
-                    if (w->lam[k] < 0.0f) {
-                        w->lam[k] = 0.0f;
-                    }
-                }
+                qp_dual_step(w, n, lam_star, alpha);
                 qp_remove(w, p, block);
-                u_cols = -1;
-                skip = 0ULL;
+                st.u_cols = -1;
+                st.skip = 0ULL;
                 continue;
             }
-            /* lam* is dual feasible: it and u = Q y are the new iterate (the
-             * entries from n on are 0). */
-            w->lam[0] = ls[0] > 0.0f ? ls[0] : 0.0f;
-            w->lam[1] = ls[1] > 0.0f ? ls[1] : 0.0f;
-            w->lam[2] = ls[2] > 0.0f ? ls[2] : 0.0f;
-            w->lam[3] = ls[3] > 0.0f ? ls[3] : 0.0f;
-            {
-                /* u = Q y: only the columns added since the last iterate, unless a
-                 * row left (then y changed from its column on: rebuilt). */
-                const int from = u_cols < 0 ? 0 : u_cols;
-                const float *y = w->y;
-                float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du;
-                for (k = from; k < n; k++) {
-                    const float yk = y[k];
-                    u0 += w->q[k][0] * yk;
-                    u1 += w->q[k][1] * yk;
-                    u2 += w->q[k][2] * yk;
-                    u3 += w->q[k][3] * yk;
-                }
-                /* du, |u|: 1-norms (no compare chains; a stall test to a factor 2) */
-                if (u_cols >= 0) { /* u0..u3 are the change */
-                    du = fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3);
-                    u0 += w->u[0];
-                    u1 += w->u[1];
-                    u2 += w->u[2];
-                    u3 += w->u[3];
-                } else {
-                    du = fabsf(u0 - w->u[0]) + fabsf(u1 - w->u[1]) + fabsf(u2 - w->u[2]) +
-                         fabsf(u3 - w->u[3]);
-                }
-                w->u[0] = u0;
-                w->u[1] = u1;
-                w->u[2] = u2;
-                w->u[3] = u3;
-                u_cols = n;
-                stall = du <= SY_QP_TOL_NOISE * (fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3))
-                            ? stall + 1
-                            : 0;
-            }
+            qp_primal_update(w, n, lam_star, &st);
         }
-        {
-            float worst;
-            float madd[4], v[4], rc[4], c[4];
-            float rho, lam_add, dadd, noise = 0.0f;
-            int first;
-            int add = origin ? qp_most_violated_at_origin(w, p, &worst)
-                             : qp_most_violated(w, p, skip, &worst);
-            origin = 0;
-            if (add < 0) {
-                *iterations = iter;
-                return SY_OK;
-            }
-            /* Anti-cycling at degenerate vertices: once u has not moved for
-             * SY_QP_MAX_STALL iterations, a row violated only at the rounding
-             * level is set aside until the working set changes. */
-            dadd = qp_rhs(w, p, add);
-            if (stall >= SY_QP_MAX_STALL &&
-                worst <= SY_QP_TOL_NOISE * (fabsf(dadd) + qp_norm4(w->u))) {
-                skip |= 1ULL << add;
-                continue;
-            }
-            if (iter >= max_iter) {
-                *iterations = iter;
-                return SY_QP_ITERATION_LIMIT;
-            }
-            iter++;
-            qp_row(w, p, add, madd);
-            rho = qp_orth(w, n, madd, v, rc);
-            if (rho > SY_QP_TOL_DEP && n < 4) {
-                qp_push(w, add, dadd, v, rc, rho, 0.0f);
-                skip = 0ULL;
-                continue;
-            }
-            /* Dependent row: m_add = M_W^T c with R c = Q^T m_add. Moving
-             * lam_add up by s and lam_W down by s c keeps u and lowers the
-             * dual objective; the step ends where a multiplier reaches 0 and
-             * that row leaves. Repeat (lam_add pending) until m_add is
-             * independent of the working set; with no positive c_k the ray
-             * p = (-c, 1) >= 0, M^T p = 0, d^T p < 0 is a Farkas certificate. */
-            lam_add = 0.0f;
-            first = 1;
-            while (rho <= SY_QP_TOL_DEP || n >= 4) {
-                scale = 0.0f;
-                for (k = n - 1; k >= 0; k--) {
-                    float acc = rc[k];
-                    for (i = k + 1; i < n; i++) {
-                        acc -= w->r[k][i] * c[i];
-                    }
-                    c[k] = acc * w->rinv[k];
-                    if (fabsf(c[k]) > scale) {
-                        scale = fabsf(c[k]);
-                    }
-                }
-                if (first) {
-                    /* Rounding level of the certificate value d_add - c . d_W
-                     * (= minus the violation of m_add): the terms and |u|. */
-                    noise = fabsf(dadd) + qp_norm4(w->u);
-                    for (k = 0; k < n; k++) {
-                        noise += fabsf(c[k] * w->dw[k]);
-                    }
-                    noise *= SY_QP_TOL_NOISE;
-                }
-                tol = SY_QP_TOL_REL * scale + SY_QP_TOL_ABS;
-                block = -1;
-                alpha = FLT_MAX;
-                for (k = 0; k < n; k++) {
-                    if (c[k] > tol) {
-                        float a = w->lam[k] / c[k];
-                        if (a < alpha) {
-                            alpha = a;
-                            block = k;
-                        }
-                    }
-                }
-                if (block < 0) {
-                    break;
-                }
-                first = 0;
-                for (k = 0; k < n; k++) {
-                    w->lam[k] -= alpha * c[k];
-                    if (w->lam[k] < 0.0f) {
-                        w->lam[k] = 0.0f;
-                    }
-                }
-                lam_add += alpha;
-                qp_remove(w, p, block);
-                u_cols = -1;
-                n = w->n_act;
-                rho = qp_orth(w, n, madd, v, rc);
-            }
-            if (block >= 0) {
-                skip = 0ULL;
-                qp_push(w, add, dadd, v, rc, rho, lam_add);
-                continue;
-            }
-            /* No row can leave: the ray p (from the current, dual feasible
-             * iterate, lam_add included) is a Farkas certificate, unless the
-             * violation is within the certificate's rounding or the problem is
-             * feasible by construction (fallback phases): then the row is set
-             * aside. */
-            if (!feasible && (lam_add > 0.0f || worst > noise)) {
-                w->extra = add;
-                *iterations = iter;
-                return SY_QP_INFEASIBLE;
-            }
-            skip |= 1ULL << add;
+        float worst, m_add[4], v[4], rc[4];
+        const int add = origin ? qp_most_violated_at_origin(w, p, &worst)
+                               : qp_most_violated(w, p, st.skip, &worst);
+        origin = 0;
+        if (add < 0) {
+            *iterations = iter;
+            return SY_OK;
+        }
+        /* Anti-cycling at degenerate vertices: once u has not moved for
+         * SY_QP_MAX_STALL iterations, a row violated only at the rounding
+         * level is set aside until the working set changes. */
+        const float d_add = qp_rhs(w, p, add);
+        if (st.stall >= SY_QP_MAX_STALL &&
+            worst <= SY_QP_TOL_NOISE * (fabsf(d_add) + qp_norm4(w->u))) {
+            st.skip |= 1ULL << add;
+            continue;
+        }
+        if (iter >= max_iter) {
+            *iterations = iter;
+            return SY_QP_ITERATION_LIMIT;
+        }
+        iter++;
+        qp_row(w, p, add, m_add);
+        const float rho = qp_orth(w, n, m_add, v, rc);
+        if (rho > SY_QP_TOL_DEP && n < 4) {
+            qp_push(w, add, d_add, v, rc, rho, 0.0f);
+            st.skip = 0ULL;
+            continue;
+        }
+        if (qp_add_dependent(w, p, add, d_add, worst, feasible, m_add, v, rc, rho, &st) ==
+            SY_QP_INFEASIBLE) {
+            *iterations = iter;
+            return SY_QP_INFEASIBLE;
         }
     }
 }
