@@ -1050,15 +1050,147 @@ sy_qp_settings_t sy_qp_settings_default(void)
     return s;
 }
 
+/* 1 if mu_d is inside the box. */
+SY_INLINE int qp_mu_d_inside(const sy_qp_problem_t *problem)
+{
+    const float *md = problem->mu_d, *lo = problem->mu_min, *hi = problem->mu_max;
+    return (md[0] >= lo[0]) & (md[0] <= hi[0]) & (md[1] >= lo[1]) & (md[1] <= hi[1]) &
+           (md[2] >= lo[2]) & (md[2] <= hi[2]);
+}
+
+/* The distance from mu_d to the box (0 when inside). */
+SY_INLINE float qp_outside_box(const sy_qp_problem_t *problem, int inside)
+{
+    const float *md = problem->mu_d, *lo = problem->mu_min, *hi = problem->mu_max;
+    float outside = 0.0f;
+    for (int j = 0; j < 3 && !inside; j++) {
+        const float gap = md[j] < lo[j] ? lo[j] - md[j] : md[j] > hi[j] ? md[j] - hi[j] : 0.0f;
+        outside += gap * gap;
+    }
+    return inside ? 0.0f : sqrtf(outside);
+}
+
+/* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
+ * (cost 0); the violation at mu_d is max_k -c_k = -min c_k: no pass over the rows. */
+SY_INLINE sy_status_t qp_fast_path(sy_qp_work_t *work, const sy_qp_problem_t *problem,
+                                   sy_qp_result_t *result)
+{
+    for (int k = 0; k < problem->n_cbf; k++) {
+        result->lambda_cbf[k] = 0.0f;
+        result->active_cbf[k] = 0;
+    }
+    qp_fill_at(work, problem, problem->mu_d, 0,
+               work->c_min_row >= 0 ? -work->c[work->c_min_row] : -FLT_MAX, result);
+    result->cbf_relax = 0.0f;
+    result->status = SY_OK;
+    result->phase = 0;
+    result->iterations = 0;
+    work->n_act = 0;
+    return SY_OK;
+}
+
+/* The direct solve, unless the problem is infeasible on its face (a constant row
+ * 0 <= b_k < 0, or a row violated everywhere in the box: box_row >= 0, whose
+ * row and certifying box corner then seed phase 1's working set). Returns its
+ * status with *result filled, or SY_QP_INFEASIBLE (result untouched) for the
+ * fallback; *iterations: the iterations spent. */
+SY_INLINE sy_status_t qp_direct(sy_qp_work_t *work, const sy_qp_problem_t *problem,
+                                const sy_qp_settings_t *settings, int box_row, int null_violated,
+                                sy_qp_result_t *result, int *iterations)
+{
+    const int n = problem->n_cbf;
+    float mu[3];
+    int it = 0;
+    work->extra = -1;
+    work->n_act = 0;
+    *iterations = 0;
+    if (box_row >= 0) {
+        work->act[work->n_act++] = box_row;
+        for (int j = 0; j < 3; j++) {
+            const float a = problem->a_cbf[box_row][j];
+            if (a != 0.0f) {
+                work->act[work->n_act++] = a > 0.0f ? ROW_LOWER(n, j) : ROW_UPPER(n, j);
+            }
+        }
+    }
+    if (null_violated || box_row >= 0) {
+        return SY_QP_INFEASIBLE;
+    }
+    qp_setup_main(work, problem, 0.0f, 1); /* rho_k computed here */
+    const sy_status_t st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
+    *iterations = it;
+    if (st != SY_QP_INFEASIBLE) {
+        qp_mu_from_u(work, problem, mu);
+        qp_fill(work, problem, mu, 1, result);
+        result->cbf_relax = 0.0f;
+        result->status = st;
+        result->phase = 0;
+        result->iterations = it;
+    }
+    return st;
+}
+
+/* Fallback. Phase 1: least uniform violation inside the box, warm started from
+ * the rows that certified infeasibility (the direct solve's working set and the
+ * row that could not enter it, or the pre-check's row and box corner). Phase 2:
+ * the original cost with the CBF rows relaxed by relax, warm started from phase
+ * 1's CBF rows (its box rows, dependent on them in (mu, delta), come back as
+ * violated rows), and the CLF row if mu1 violates it (then delta > 0 near mu1:
+ * the row is active). total: the iterations spent before. */
+SY_INLINE sy_status_t qp_fallback(sy_qp_work_t *work, const sy_qp_problem_t *problem,
+                                  const sy_qp_settings_t *settings, int cold_rows, int total,
+                                  sy_qp_result_t *result)
+{
+    const int n = problem->n_cbf;
+    float reach = 0.0f, size, mu[3], mu1[3];
+    int it = 0;
+    for (int j = 0; j < 3; j++) {
+        const float lo = fabsf(problem->mu_d[j] - problem->mu_min[j]);
+        const float hi = fabsf(problem->mu_d[j] - problem->mu_max[j]);
+        const float e = lo > hi ? lo : hi;
+        reach += e * e;
+    }
+    qp_setup_phase1(work, problem, SY_QP_LIFT * (1.0f + sqrtf(reach)));
+    sy_status_t st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
+    total += it;
+    if (st == SY_QP_INFEASIBLE) {
+        for (int j = 0; j < 3; j++) {
+            mu1[j] = qp_clamp(problem->mu_d[j], problem->mu_min[j], problem->mu_max[j]);
+        }
+    } else {
+        qp_mu_from_u(work, problem, mu1);
+    }
+    const float viol = qp_violation(work, problem, mu1, &size, result); /* rewritten below */
+    const float t1 = viol > 0.0f ? viol : 0.0f;
+    const float relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
+
+    work->extra =
+        problem->a_clf[0] * mu1[0] + problem->a_clf[1] * mu1[1] + problem->a_clf[2] * mu1[2] >
+                problem->b_clf
+            ? ROW_CLF(n)
+            : -1;
+    qp_setup_main(work, problem, relax, cold_rows);
+    st = qp_ldp(work, problem, settings->max_iter, 2, 1, &it);
+    total += it;
+    if (st == SY_OK) {
+        qp_mu_from_u(work, problem, mu);
+        qp_fill(work, problem, mu, 1, result);
+        result->phase = 1;
+    } else {
+        qp_fill(work, problem, mu1, 0, result);
+        result->phase = 2;
+    }
+    result->cbf_relax = relax;
+    result->status = SY_QP_INFEASIBLE;
+    result->iterations = total;
+    return SY_QP_INFEASIBLE;
+}
+
 sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *settings,
                         sy_qp_work_t *work, sy_qp_result_t *result)
 {
     sy_status_t st;
-    int n, k, j, it = 0, total = 0;
-    int fast;
-    int rows, box_row, null_violated;
-    float mu[3];
-    float outside = 0.0f;
+    int it;
     if (problem == 0 || settings == 0 || work == 0 || result == 0) {
         return SY_ERR_NULL;
     }
@@ -1070,27 +1202,17 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
             return st;
         }
     }
-    n = problem->n_cbf;
-    /* Fast path: mu_d (with delta = 0) satisfies every row, so it is the optimum
-     * (cost 0). Exact comparisons in the problem's own units. outside: the
-     * distance from mu_d to the box (0 inside it). */
-    {
-        const float *md = problem->mu_d, *lo = problem->mu_min, *hi = problem->mu_max;
-        const int inside = (md[0] >= lo[0]) & (md[0] <= hi[0]) & (md[1] >= lo[1]) &
-                           (md[1] <= hi[1]) & (md[2] >= lo[2]) & (md[2] <= hi[2]);
-        fast = inside &&
+    /* Exact comparisons in the problem's own units. */
+    const float *md = problem->mu_d;
+    const int inside = qp_mu_d_inside(problem);
+    int fast = inside &&
                problem->a_clf[0] * md[0] + problem->a_clf[1] * md[1] + problem->a_clf[2] * md[2] <=
                    problem->b_clf;
-        for (j = 0; j < 3 && !inside; j++) {
-            const float gap = md[j] < lo[j] ? lo[j] - md[j] : md[j] > hi[j] ? md[j] - hi[j] : 0.0f;
-            outside += gap * gap;
-        }
-        outside = inside ? 0.0f : sqrtf(outside);
-    }
-    rows = qp_rows(work, problem, outside);
+    const float outside = qp_outside_box(problem, inside);
+    const int rows = qp_rows(work, problem, outside);
     fast &= (rows & QP_ROWS_FEASIBLE) != 0;
-    box_row = work->box_row;
-    null_violated = (rows & QP_ROWS_NULL_VIOLATED) != 0;
+    const int box_row = work->box_row;
+    const int null_violated = (rows & QP_ROWS_NULL_VIOLATED) != 0;
     if (!(rows & QP_ROWS_IN_RANGE)) {
         st = qp_validate(problem, settings);
         if (st != SY_OK) {
@@ -1098,103 +1220,13 @@ sy_status_t sy_qp_solve(const sy_qp_problem_t *problem, const sy_qp_settings_t *
         }
     }
     if (fast && !null_violated) {
-        /* The violation at mu_d is max_k -c_k = -min c_k: no pass over the rows. */
-        for (k = 0; k < n; k++) {
-            result->lambda_cbf[k] = 0.0f;
-            result->active_cbf[k] = 0;
-        }
-        qp_fill_at(work, problem, problem->mu_d, 0,
-                   work->c_min_row >= 0 ? -work->c[work->c_min_row] : -FLT_MAX, result);
-        result->cbf_relax = 0.0f;
-        result->status = SY_OK;
-        result->phase = 0;
-        result->iterations = 0;
-        work->n_act = 0;
-        return SY_OK;
+        return qp_fast_path(work, problem, result);
     }
-
-    /* The direct solve, unless the problem is infeasible on its face (a
-     * constant row 0 <= b_k < 0, or a row violated everywhere in the box). */
-    work->extra = -1;
-    work->n_act = 0;
-    if (box_row >= 0) {
-        /* Phase 1 starts from the row and the box corner that certify it. */
-        work->act[work->n_act++] = box_row;
-        for (j = 0; j < 3; j++) {
-            const float a = problem->a_cbf[box_row][j];
-            if (a != 0.0f) {
-                work->act[work->n_act++] = a > 0.0f ? ROW_LOWER(n, j) : ROW_UPPER(n, j);
-            }
-        }
+    st = qp_direct(work, problem, settings, box_row, null_violated, result, &it);
+    if (st != SY_QP_INFEASIBLE) {
+        return st;
     }
-    if (!null_violated && box_row < 0) {
-        qp_setup_main(work, problem, 0.0f, 1); /* rho_k computed here */
-        st = qp_ldp(work, problem, settings->max_iter, 0, 0, &it);
-        total = it;
-        if (st != SY_QP_INFEASIBLE) {
-            qp_mu_from_u(work, problem, mu);
-            qp_fill(work, problem, mu, 1, result);
-            result->cbf_relax = 0.0f;
-            result->status = st;
-            result->phase = 0;
-            result->iterations = total;
-            return st;
-        }
-    }
-
-    /* Fallback, phase 1: least uniform violation inside the box, warm started
-     * from the rows that certified infeasibility (the direct solve's working
-     * set and the row that could not enter it, or the pre-check's row and box
-     * corner). */
-    {
-        float reach = 0.0f, lift, t1, relax, viol, size;
-        float mu1[3];
-        for (j = 0; j < 3; j++) {
-            float lo = fabsf(problem->mu_d[j] - problem->mu_min[j]);
-            float hi = fabsf(problem->mu_d[j] - problem->mu_max[j]);
-            float e = lo > hi ? lo : hi;
-            reach += e * e;
-        }
-        lift = SY_QP_LIFT * (1.0f + sqrtf(reach));
-        qp_setup_phase1(work, problem, lift);
-        st = qp_ldp(work, problem, settings->max_iter, 1, 1, &it);
-        total += it;
-        if (st == SY_QP_INFEASIBLE) {
-            for (j = 0; j < 3; j++) {
-                mu1[j] = qp_clamp(problem->mu_d[j], problem->mu_min[j], problem->mu_max[j]);
-            }
-        } else {
-            qp_mu_from_u(work, problem, mu1);
-        }
-        viol = qp_violation(work, problem, mu1, &size, result); /* result is rewritten below */
-        t1 = viol > 0.0f ? viol : 0.0f;
-        relax = t1 + SY_QP_RELAX_REL * (1.0f + t1 + size);
-
-        /* Phase 2: the original cost with the CBF rows relaxed by relax, warm
-         * started from phase 1's CBF rows (its box rows, dependent on them in
-         * (mu, delta), come back as violated rows), and the CLF row if mu1
-         * violates it (then delta > 0 near mu1: the row is active). */
-        work->extra =
-            problem->a_clf[0] * mu1[0] + problem->a_clf[1] * mu1[1] + problem->a_clf[2] * mu1[2] >
-                    problem->b_clf
-                ? ROW_CLF(n)
-                : -1;
-        qp_setup_main(work, problem, relax, null_violated || box_row >= 0);
-        st = qp_ldp(work, problem, settings->max_iter, 2, 1, &it);
-        total += it;
-        if (st == SY_OK) {
-            qp_mu_from_u(work, problem, mu);
-            qp_fill(work, problem, mu, 1, result);
-            result->phase = 1;
-        } else {
-            qp_fill(work, problem, mu1, 0, result);
-            result->phase = 2;
-        }
-        result->cbf_relax = relax;
-        result->status = SY_QP_INFEASIBLE;
-        result->iterations = total;
-    }
-    return SY_QP_INFEASIBLE;
+    return qp_fallback(work, problem, settings, null_violated || box_row >= 0, it, result);
 }
 
 sy_status_t sy_qp_solve_batch(const sy_qp_problem_t *problems, int count,
