@@ -372,10 +372,90 @@ sy_status_t sy_protocol_encode(const sy_message_t *msg, uint8_t *buf, int cap, i
     return SY_OK;
 }
 
+/* The payloads of sy_protocol_decode, each from the byte after the header; a
+ * negative status for a field outside its rule (protocol.h). */
+static sy_status_t decode_detection(const uint8_t *buf, sy_msg_detection_t *d)
+{
+    const unsigned flags = buf[6];
+    if (flags & ~1u) {
+        return SY_ERR_PROTOCOL;
+    }
+    d->id = (int)sy_proto_get_u16(buf + 4);
+    d->has_velocity = (int)(flags & 1u);
+    for (int k = 0; k < 3; ++k) {
+        const int v = sy_proto_get_i16(buf + 19 + 2 * k);
+        d->position_m[k] = sy_proto_get_f32(buf + 7 + 4 * k);
+        if (!isfinite(d->position_m[k]) || v == -32768 || (!d->has_velocity && v != 0)) {
+            return SY_ERR_PROTOCOL;
+        }
+        d->velocity_mps[k] = (float)v / 1000.0f;
+    }
+    d->radius_m = (float)sy_proto_get_u16(buf + 25) / 1000.0f;
+    d->age_s = (float)sy_proto_get_u16(buf + 27) / 10000.0f;
+    return SY_OK;
+}
+
+static sy_status_t decode_ack(const uint8_t *buf, sy_msg_ack_t *ack)
+{
+    ack->acked_seq = (int)sy_proto_get_u16(buf + 4);
+    ack->last_seq = (int)sy_proto_get_u16(buf + 6);
+    ack->status = sy_proto_get_i8(buf + 8);
+    ack->track_count = buf[9];
+    if (buf[10] & ~1u || ack->track_count > SY_MAX_OBSTACLES) {
+        return SY_ERR_PROTOCOL;
+    }
+    ack->last_valid = buf[10] & 1u;
+    return SY_OK;
+}
+
+static sy_status_t decode_telemetry(const uint8_t *buf, sy_msg_telemetry_t *t)
+{
+    t->time_us = sy_proto_get_u32(buf + 4);
+    t->psi_d_rad = sy_proto_get_f32(buf + 8);
+    t->gamma_max = sy_proto_get_f32(buf + 12);
+    t->delta = sy_proto_get_f32(buf + 16);
+    t->min_h_m_s2 = sy_proto_get_f32(buf + 20);
+    t->qp_status = sy_proto_get_i8(buf + 24);
+    t->track_count = buf[25];
+    t->compute_us = (int)sy_proto_get_u16(buf + 26);
+    return sy_proto_check_telemetry(t) == SY_OK ? SY_OK : SY_ERR_PROTOCOL;
+}
+
+static sy_status_t decode_replay_state(const uint8_t *buf, sy_msg_replay_state_t *r)
+{
+    r->step = buf[4];
+    r->part = buf[5];
+    for (int k = 0; k < SY_REPLAY_PART_VALUES; ++k) {
+        r->value[k] = sy_proto_get_f32(buf + 6 + 4 * k);
+    }
+    return sy_proto_check_replay_state(r) == SY_OK ? SY_OK : SY_ERR_PROTOCOL;
+}
+
+static sy_status_t decode_replay_step(const uint8_t *buf, sy_msg_replay_step_t *r)
+{
+    r->step = (int)sy_proto_get_u16(buf + 4);
+    r->flags = buf[6];
+    return sy_proto_check_replay_step(r) == SY_OK ? SY_OK : SY_ERR_PROTOCOL;
+}
+
+static sy_status_t decode_replay_result(const uint8_t *buf, sy_msg_replay_result_t *r)
+{
+    r->step = (int)sy_proto_get_u16(buf + 4);
+    r->status = sy_proto_get_i8(buf + 6);
+    r->qp_status = sy_proto_get_i8(buf + 7);
+    r->psi_d_rad = sy_proto_get_f32(buf + 8);
+    for (int k = 0; k < 3; ++k) {
+        r->mu_m_s2[k] = sy_proto_get_f32(buf + 12 + 4 * k);
+    }
+    r->compute_us = (int)sy_proto_get_u16(buf + 24);
+    r->cycles = sy_proto_get_u32(buf + 26);
+    return sy_proto_check_replay_result(r) == SY_OK ? SY_OK : SY_ERR_PROTOCOL;
+}
+
 sy_status_t sy_protocol_decode(const uint8_t *buf, int len, sy_message_t *out)
 {
     sy_message_t m;
-    int k;
+    sy_status_t s = SY_OK;
     if (out == NULL || (buf == NULL && len > 0)) {
         return SY_ERR_NULL;
     }
@@ -390,88 +470,17 @@ sy_status_t sy_protocol_decode(const uint8_t *buf, int len, sy_message_t *out)
     m.type = buf[1];
     m.seq = (int)sy_proto_get_u16(buf + 2);
     switch (m.type) {
-    case SY_MSG_DETECTION: {
-        sy_msg_detection_t *d = &m.detection;
-        unsigned flags = buf[6];
-        if (flags & ~1u) {
-            return SY_ERR_PROTOCOL;
-        }
-        d->id = (int)sy_proto_get_u16(buf + 4);
-        d->has_velocity = (int)(flags & 1u);
-        for (k = 0; k < 3; ++k) {
-            int v = sy_proto_get_i16(buf + 19 + 2 * k);
-            d->position_m[k] = sy_proto_get_f32(buf + 7 + 4 * k);
-            if (!isfinite(d->position_m[k]) || v == -32768 || (!d->has_velocity && v != 0)) {
-                return SY_ERR_PROTOCOL;
-            }
-            d->velocity_mps[k] = (float)v / 1000.0f;
-        }
-        d->radius_m = (float)sy_proto_get_u16(buf + 25) / 1000.0f;
-        d->age_s = (float)sy_proto_get_u16(buf + 27) / 10000.0f;
-        break;
-    }
+    case SY_MSG_DETECTION: s = decode_detection(buf, &m.detection); break;
     case SY_MSG_REMOVE: m.remove_id = (int)sy_proto_get_u16(buf + 4); break;
-    case SY_MSG_ACK:
-        m.ack.acked_seq = (int)sy_proto_get_u16(buf + 4);
-        m.ack.last_seq = (int)sy_proto_get_u16(buf + 6);
-        m.ack.status = sy_proto_get_i8(buf + 8);
-        m.ack.track_count = buf[9];
-        if (buf[10] & ~1u || m.ack.track_count > SY_MAX_OBSTACLES) {
-            return SY_ERR_PROTOCOL;
-        }
-        m.ack.last_valid = buf[10] & 1u;
-        break;
-    case SY_MSG_TELEMETRY: {
-        sy_msg_telemetry_t *t = &m.telemetry;
-        t->time_us = sy_proto_get_u32(buf + 4);
-        t->psi_d_rad = sy_proto_get_f32(buf + 8);
-        t->gamma_max = sy_proto_get_f32(buf + 12);
-        t->delta = sy_proto_get_f32(buf + 16);
-        t->min_h_m_s2 = sy_proto_get_f32(buf + 20);
-        t->qp_status = sy_proto_get_i8(buf + 24);
-        t->track_count = buf[25];
-        t->compute_us = (int)sy_proto_get_u16(buf + 26);
-        if (sy_proto_check_telemetry(t) != SY_OK) {
-            return SY_ERR_PROTOCOL;
-        }
-        break;
-    }
-    case SY_MSG_REPLAY_STATE: {
-        sy_msg_replay_state_t *r = &m.replay_state;
-        r->step = buf[4];
-        r->part = buf[5];
-        for (k = 0; k < SY_REPLAY_PART_VALUES; ++k) {
-            r->value[k] = sy_proto_get_f32(buf + 6 + 4 * k);
-        }
-        if (sy_proto_check_replay_state(r) != SY_OK) {
-            return SY_ERR_PROTOCOL;
-        }
-        break;
-    }
-    case SY_MSG_REPLAY_STEP:
-        m.replay_step.step = (int)sy_proto_get_u16(buf + 4);
-        m.replay_step.flags = buf[6];
-        if (sy_proto_check_replay_step(&m.replay_step) != SY_OK) {
-            return SY_ERR_PROTOCOL;
-        }
-        break;
-    case SY_MSG_REPLAY_RESULT: {
-        sy_msg_replay_result_t *r = &m.replay_result;
-        r->step = (int)sy_proto_get_u16(buf + 4);
-        r->status = sy_proto_get_i8(buf + 6);
-        r->qp_status = sy_proto_get_i8(buf + 7);
-        r->psi_d_rad = sy_proto_get_f32(buf + 8);
-        for (k = 0; k < 3; ++k) {
-            r->mu_m_s2[k] = sy_proto_get_f32(buf + 12 + 4 * k);
-        }
-        r->compute_us = (int)sy_proto_get_u16(buf + 24);
-        r->cycles = sy_proto_get_u32(buf + 26);
-        if (sy_proto_check_replay_result(r) != SY_OK) {
-            return SY_ERR_PROTOCOL;
-        }
-        break;
-    }
+    case SY_MSG_ACK: s = decode_ack(buf, &m.ack); break;
+    case SY_MSG_TELEMETRY: s = decode_telemetry(buf, &m.telemetry); break;
+    case SY_MSG_REPLAY_STATE: s = decode_replay_state(buf, &m.replay_state); break;
+    case SY_MSG_REPLAY_STEP: s = decode_replay_step(buf, &m.replay_step); break;
+    case SY_MSG_REPLAY_RESULT: s = decode_replay_result(buf, &m.replay_result); break;
     default: break; /* CLEAR, RESET, PING: header only */
+    }
+    if (s != SY_OK) {
+        return s;
     }
     *out = m;
     return SY_OK;
