@@ -72,6 +72,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check python tests bindings hil
 	$(VENV)/bin/ruff format --check python tests bindings hil
 	$(VENV)/bin/clang-format --dry-run -Werror $$(git ls-files '*.c' '*.h')
+	$(VENV)/bin/mypy
 
 format: $(STAMP)
 	$(VENV)/bin/ruff format python tests bindings hil

@@ -24,6 +24,7 @@ import math
 import shutil
 import sys
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -68,10 +69,17 @@ def frame_ticks(t_s: np.ndarray, fps: float, speed: float) -> np.ndarray:
     dt = float(t_s[1] - t_s[0]) if len(t_s) > 1 else 1.0
     period = speed / fps
     n = math.floor(float(t_s[-1]) / period + 1e-9) + 1
-    return np.minimum(np.round(np.arange(n) * period / dt).astype(int), len(t_s) - 1)
+    ticks: np.ndarray = np.minimum(np.round(np.arange(n) * period / dt).astype(int), len(t_s) - 1)
+    return ticks
 
 
-def _density(scenario: Scenario, method: str, perception, rr, tt) -> np.ndarray:
+def _density(
+    scenario: Scenario,
+    method: str,
+    perception: tuple[np.ndarray, ...],
+    rr: np.ndarray,
+    tt: np.ndarray,
+) -> np.ndarray:
     import safeyaw.core as core
     from safeyaw.params import PointsOfInterest
 
@@ -122,12 +130,14 @@ def render(
     if tr is None or "perception" not in tr:
         raise ValueError("result must be recorded (FlightOptions(record=True), core backend)")
     suffix = path.suffix.lower()
+    # cast: matplotlib's stubs declare fps an int; the writers take a float frame rate
+    writer: animation.AbstractMovieWriter
     if suffix == ".gif":
-        writer = animation.PillowWriter(fps=fps)
+        writer = animation.PillowWriter(fps=cast(int, fps))
     elif suffix == ".mp4":
         if shutil.which("ffmpeg") is None:
             raise ValueError("out: .mp4 needs ffmpeg on the PATH; use a .gif")
-        writer = animation.FFMpegWriter(fps=fps)
+        writer = animation.FFMpegWriter(fps=cast(int, fps))
     else:
         raise ValueError(f"out must end in .gif or .mp4, got {path.name!r}")
     ticks = frame_ticks(tr["t_s"], fps, speed)
@@ -141,8 +151,8 @@ def render(
 
     span_x, span_y = o.arena_x_m[1] - o.arena_x_m[0], o.arena_y_m[1] - o.arena_y_m[0]
     fig = plt.figure(figsize=(11.0, 4.6))
-    ax = fig.add_axes([0.05, 0.1, 0.58, 0.8])
-    axp = fig.add_axes([0.68, 0.1, 0.28, 0.75], projection="polar")
+    ax = fig.add_axes((0.05, 0.1, 0.58, 0.8))
+    axp = fig.add_axes((0.68, 0.1, 0.28, 0.75), projection="polar")
     ax.add_patch(Rectangle((o.arena_x_m[0], o.arena_y_m[0]), span_x, span_y, fill=False, ec="0.5"))
     ax.plot(rd[:, 0], rd[:, 1], "g--", lw=0.8)
     (flown,) = ax.plot([], [], color="C0", lw=1.2)
@@ -154,8 +164,11 @@ def render(
     for patch in discs + rings:
         ax.add_patch(patch)
     (tracked,) = ax.plot([], [], "kx", ms=5, label="tracks (controller)")
-    uav = ax.add_patch(Circle((0, 0), scenario.vehicle.uav_radius_m, fc="C0", ec="k", lw=0.5))
-    fov = ax.add_patch(Wedge((0, 0), rho, 0, 1, fc="gold", ec="goldenrod", alpha=0.35))
+    # add_patch returns its argument (typed as a Patch)
+    uav = cast(
+        Circle, ax.add_patch(Circle((0, 0), scenario.vehicle.uav_radius_m, fc="C0", ec="k", lw=0.5))
+    )
+    fov = cast(Wedge, ax.add_patch(Wedge((0, 0), rho, 0, 1, fc="gold", ec="goldenrod", alpha=0.35)))
     (psi_line,) = ax.plot([], [], color="C3", lw=1.0, label="psi_d")
     ax.set_xlim(o.arena_x_m[0] - 0.2, o.arena_x_m[1] + 0.2)
     ax.set_ylim(o.arena_y_m[0] - 0.2, o.arena_y_m[1] + 0.2)
@@ -225,7 +238,9 @@ Example: safeyaw animate --profile sine --method safety-aware --flight 3 --out f
 """
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> argparse.ArgumentParser:
     """Register ``safeyaw animate``."""
     p = subparsers.add_parser(
         "animate",

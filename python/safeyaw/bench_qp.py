@@ -17,8 +17,10 @@ and, converted to float64, to the oracles. Three families:
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["FAMILIES", "make_problems", "problem_arrays", "run"]
 
@@ -174,7 +176,7 @@ def make_problems(family: str, count: int, seed: int = 0, n: int | None = None) 
     return p
 
 
-def problem_arrays(rec: np.ndarray) -> dict[str, object]:
+def problem_arrays(rec: np.ndarray) -> dict[str, NDArray[np.float64] | float]:
     """One problem record as float64 keyword arguments of ``solve_safety_qp``."""
     k = int(rec["n_cbf"])
     return {
@@ -190,7 +192,9 @@ def problem_arrays(rec: np.ndarray) -> dict[str, object]:
     }
 
 
-def daqp_solve(q: dict[str, object], with_setup: bool = False) -> tuple[int, np.ndarray, float]:
+def daqp_solve(
+    q: Mapping[str, ArrayLike], with_setup: bool = False
+) -> tuple[int, np.ndarray, float]:
     """DAQP on eq. ``QPFilter`` in x = (mu, delta): (exitflag, x, solve_time_s).
 
     With ``with_setup`` the time is DAQP's setup_time + solve_time."""
@@ -212,7 +216,7 @@ def daqp_solve(q: dict[str, object], with_setup: bool = False) -> tuple[int, np.
     return int(flag), np.asarray(x), float(t)
 
 
-def daqp_fallback_time(q: dict[str, object], relax: float) -> float:
+def daqp_fallback_time(q: Mapping[str, ArrayLike], relax: float) -> float:
     """DAQP's solve_time [s] for the two fallback QPs of ``qp.h`` on an infeasible
     problem: phase 1 (least uniform violation t of the unit CBF rows inside the box,
     cost 1/2 |mu - mu_d|^2 + 1/2 (t + T)^2) and phase 2 (the problem with every CBF row

@@ -48,7 +48,7 @@ def demo_scene() -> tuple[PointsOfInterest, Sensor, YawSearch]:
     return pois, sensor, YawSearch()
 
 
-def _density_figure(pois, sensor, psi_d, path: Path) -> None:
+def _density_figure(pois: PointsOfInterest, sensor: Sensor, psi_d: float, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     r = np.linspace(0.0, sensor.range, 150)
@@ -82,7 +82,9 @@ def _density_figure(pois, sensor, psi_d, path: Path) -> None:
     plt.close(fig)
 
 
-def _objective_figure(pois, sensor, search, psi_d, path: Path) -> None:
+def _objective_figure(
+    pois: PointsOfInterest, sensor: Sensor, search: YawSearch, psi_d: float, path: Path
+) -> None:
     import matplotlib.pyplot as plt
 
     psi = np.linspace(-math.pi, math.pi, 721)
@@ -224,7 +226,7 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(subparsers) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "demo", help="perception example and a quick Monte Carlo study, with figures"
     )

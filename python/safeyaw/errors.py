@@ -31,6 +31,6 @@ class SafeyawError(ValueError):
             text += f" ({detail})"
         super().__init__(text)
 
-    def __reduce__(self) -> tuple:
+    def __reduce__(self) -> tuple[type[SafeyawError], tuple[int, str, str]]:
         # Rebuild from the constructor's arguments, so the error survives a process pool.
         return (type(self), (int(self.status), self.where, self.detail))

@@ -25,7 +25,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import safeyaw
 from safeyaw.sim.closed_loop import METHODS, FlightOptions, run_flight
@@ -95,7 +95,7 @@ def paired_counts(
     """
     if outcome not in ("collision_free", "safe"):
         raise ValueError(f"outcome must be 'collision_free' or 'safe', got {outcome!r}")
-    by = {m: {} for m in (method_a, method_b)}
+    by: dict[str, dict[int, bool]] = {m: {} for m in (method_a, method_b)}
     for r in records:
         if r["method"] in by and r.get("metrics") is not None:
             by[r["method"]][r["flight"]] = bool(r["metrics"][outcome])
@@ -165,7 +165,7 @@ def _fly_record(
     }
 
 
-def _progress(total: int, enabled: bool, desc: str):
+def _progress(total: int, enabled: bool, desc: str) -> Any:  # a tqdm bar or None
     if not enabled:
         return None
     try:
@@ -251,7 +251,14 @@ def run_study(
     return records
 
 
-def _run_dask(scheduler, scenario, seed, options, tasks, bar) -> list[dict[str, Any]]:
+def _run_dask(
+    scheduler: str,
+    scenario: Scenario,
+    seed: int,
+    options: FlightOptions,
+    tasks: list[tuple[str, int]],
+    bar: Any,
+) -> list[dict[str, Any]]:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -260,13 +267,14 @@ def _run_dask(scheduler, scenario, seed, options, tasks, bar) -> list[dict[str, 
             "scheduler needs Dask: pip install 'safeyaw[dask]' (dask[distributed])"
         ) from exc
     records = []
-    with Client(scheduler) as client:
+    # cast: distributed ships py.typed but leaves Client and as_completed unannotated
+    with cast(Any, Client)(scheduler) as client:
         scattered = client.scatter([scenario, options], broadcast=True)
         futures = [
             client.submit(_fly_record, scattered[0], seed, scattered[1], m, i, pure=False)
             for m, i in tasks
         ]
-        for fut in dask_completed(futures):
+        for fut in cast(Any, dask_completed)(futures):
             records.append(fut.result())
             if bar is not None:
                 bar.update()
@@ -294,8 +302,10 @@ def summarise(records: list[dict[str, Any]], methods: list[str]) -> dict[str, di
             lo, hi = wilson_interval(k, n)
             s[key] = {"count": k, "rate": k / n if n else None, "wilson95": [lo, hi]}
 
-        def median(key: str, rows=rows):
-            vals = sorted(r["metrics"][key] for r in rows if r["metrics"][key] is not None)
+        def median(key: str, rows: list[dict[str, Any]] = rows) -> float | None:
+            vals: list[float] = sorted(
+                r["metrics"][key] for r in rows if r["metrics"][key] is not None
+            )
             if not vals:
                 return None
             mid = len(vals) // 2
@@ -321,7 +331,7 @@ def summarise(records: list[dict[str, Any]], methods: list[str]) -> dict[str, di
 def format_table(summary: dict[str, dict[str, Any]], title: str = "") -> str:
     """Text table of collision-free and safe rates with Wilson 95 % intervals."""
 
-    def pct(entry):
+    def pct(entry: dict[str, Any]) -> str:
         if entry["rate"] is None:
             return "-"
         lo, hi = entry["wilson95"]
@@ -503,7 +513,9 @@ def add_study_arguments(
     )
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> argparse.ArgumentParser:
     """Register ``safeyaw montecarlo``."""
     p = subparsers.add_parser(
         "montecarlo",

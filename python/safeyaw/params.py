@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: Angle steps (H sampling, yaw search) are multiples of this that divide 360 deg.
 ANGLE_QUANTUM_RAD = math.radians(0.5)
@@ -69,6 +73,13 @@ class PointsOfInterest:
     theta: np.ndarray
     alpha: np.ndarray
     beta: np.ndarray
+
+    if TYPE_CHECKING:
+        # For the type checker only (the dataclass __init__ is used at run time): the
+        # fields take any array_like; __post_init__ stores them as read-only arrays.
+        def __init__(
+            self, r: ArrayLike, theta: ArrayLike, alpha: ArrayLike, beta: ArrayLike
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         arrays = {k: _array(k, getattr(self, k)) for k in ("r", "theta", "alpha", "beta")}

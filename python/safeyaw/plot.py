@@ -30,13 +30,16 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from safeyaw.montecarlo import load_results, mcnemar_exact, paired_counts
 from safeyaw.sim.closed_loop import METHODS, FlightOptions, FlightResult, run_flight
 from safeyaw.sim.scenario import Scenario, scenario_from_dict
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = ["add_parser", "best_heuristic", "example_flight", "mcnemar_table", "plot_study"]
 
@@ -150,7 +153,7 @@ def example_flight(doc: dict[str, Any], outcome: str = "collision_free") -> int:
     ours = OURS if OURS in doc["summary"] else PAPER_METHOD
     if ours not in doc["summary"] or heur is None:
         return 0
-    res = {}
+    res: dict[int, dict[str, bool]] = {}
     for r in doc["flights"]:
         if r["method"] in (ours, heur) and r.get("metrics") is not None:
             res.setdefault(r["flight"], {})[r["method"]] = bool(r["metrics"][outcome])
@@ -190,19 +193,22 @@ def _barrier_distance(trace: dict[str, Any], positions: np.ndarray, rb: float) -
     obs = trace["obstacles_m"]
     if obs.shape[1] == 0:
         return np.full(len(positions), np.inf)
-    return np.linalg.norm(obs - positions[:, None, :], axis=-1).min(axis=1) - rb
+    dist: np.ndarray = np.linalg.norm(obs - positions[:, None, :], axis=-1).min(axis=1) - rb
+    return dist
 
 
-def _fov_wedge(ax, xy, yaw, sigma, rho, **kw):
+def _fov_wedge(
+    ax: Axes, xy: tuple[float, float], yaw: float, sigma: float, rho: float, **kw: Any
+) -> None:
     from matplotlib.patches import Wedge
 
     ax.add_patch(Wedge(xy, rho, math.degrees(yaw - sigma), math.degrees(yaw + sigma), **kw))
 
 
-def _trajectory_panel(ax, scenario: Scenario, res: FlightResult, title: str) -> None:
+def _trajectory_panel(ax: Axes, scenario: Scenario, res: FlightResult, title: str) -> None:
     from matplotlib.patches import Circle, Rectangle
 
-    tr = res.trace
+    tr = cast("dict[str, Any]", res.trace)  # refly records the time series
     r, rd, obs = tr["r_m"], tr["r_d_m"], tr["obstacles_m"]
     o = scenario.obstacles
     ax.add_patch(
@@ -217,6 +223,9 @@ def _trajectory_panel(ax, scenario: Scenario, res: FlightResult, title: str) -> 
     )
     cam = scenario.camera
     step = max(1, round(2.0 / (tr["t_s"][1] - tr["t_s"][0]))) if len(tr["t_s"]) > 1 else 1
+    # loop indices (ints), then the closest approach's (NumPy integers)
+    k: int | np.integer[Any]
+    i: int | np.integer[Any]
     for k in range(0, len(r), step):
         _fov_wedge(
             ax,
@@ -308,7 +317,7 @@ def _example_figures(prof: str, doc: dict[str, Any], out: Path, flight: int | No
     rb = scenario.barrier_radius_m
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8.0, 5.6), sharex=True)
     for c, m in enumerate(methods):
-        tr = flown[m].trace
+        tr = cast("dict[str, Any]", flown[m].trace)  # refly records the time series
         t = tr["t_s"]
         # unwrapped, so a turn through +-180 deg reads as the turn it is
         a1.plot(
@@ -323,7 +332,7 @@ def _example_figures(prof: str, doc: dict[str, Any], out: Path, flight: int | No
             label=f"{m}: yaw",
         )
         a2.plot(t, _barrier_distance(tr, tr["r_m"], rb), color=f"C{c}", lw=1.0, label=m)
-    tr = flown[methods[0]].trace
+    tr = cast("dict[str, Any]", flown[methods[0]].trace)
     a2.plot(
         tr["t_s"],
         _barrier_distance(tr, tr["r_d_m"], rb),
@@ -452,7 +461,9 @@ is checked against the stored one (a mismatch means the code changed since the s
 """
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> argparse.ArgumentParser:
     """Register ``safeyaw plot``."""
     p = subparsers.add_parser(
         "plot",

@@ -11,6 +11,12 @@ from __future__ import annotations
 import argparse
 import struct
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # not at run time: the emulator is imported only when the m4 bench runs
+    from safeyaw.bench.m4 import M4Emulator
+    from safeyaw.bench.perception import TableRow
+    from safeyaw.bench.qp import QPRow
 
 __all__ = ["add_parser", "libm_costs", "main_host", "main_m4"]
 
@@ -26,7 +32,7 @@ LIBM_CALLS = (
 )
 
 
-def libm_costs(emu) -> list[tuple[str, int, int, int, int]]:
+def libm_costs(emu: M4Emulator) -> list[tuple[str, int, int, int, int]]:
     """(label, cycles, instructions, cycles at P=1, at P=3) per call, net of the empty
     call ``bench_nop``."""
     nop = emu.call("bench_nop").stats
@@ -130,7 +136,7 @@ def main_m4(args: argparse.Namespace) -> int:
     return 0
 
 
-def _step_budget(rows, qp_rows) -> str:
+def _step_budget(rows: list[TableRow], qp_rows: list[QPRow]) -> str:
     """Perception at the 9 deg increment plus the QP, per N, against the 2 ms budget."""
     from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ
 
@@ -180,7 +186,7 @@ the NumPy reference. "safeyaw bench": both.
 """
 
 
-def add_parser(subparsers) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``safeyaw bench [m4|host]``."""
     parser = subparsers.add_parser(
         "bench",

@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any, Literal, cast, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from safeyaw.bench.m4 import M4Emulator, RunResult, check_same_as_plain
 from safeyaw.bench.perception import BUDGET_S, CLOCK_HZ, PAPER_US, read_abi
@@ -80,7 +82,7 @@ class ControllerResult:
     qp_iterations: int
 
 
-def _f32(x) -> tuple[float, ...]:
+def _f32(x: ArrayLike) -> tuple[float, ...]:
     return tuple(float(v) for v in np.asarray(x, dtype=np.float32).ravel())
 
 
@@ -180,7 +182,7 @@ def _pack(case: ControllerCase) -> bytes:
     )
 
 
-def _result(values: tuple) -> ControllerResult:
+def _result(values: tuple[Any, ...]) -> ControllerResult:
     return ControllerResult(
         values[0], values[1], values[2:5], values[5], values[6:9], values[9], values[10]
     )
@@ -201,6 +203,14 @@ class M4Controller:
                 f"bench ABI {abi} lacks controller sizes {expected}: rebuild with `make m4`"
             )
 
+    @overload
+    def run(
+        self, case: ControllerCase, *, count: Literal[True] = ..., flash: bool = ...
+    ) -> tuple[ControllerResult, bytes, RunResult]: ...
+    @overload
+    def run(
+        self, case: ControllerCase, *, count: bool, flash: bool = ...
+    ) -> tuple[ControllerResult, bytes, RunResult | None]: ...
     def run(
         self, case: ControllerCase, *, count: bool = True, flash: bool = False
     ) -> tuple[ControllerResult, bytes, RunResult | None]:
@@ -285,8 +295,8 @@ class ControllerRow:
 
 def run_controller_table(
     bench: M4Controller,
-    ns=NS,
-    methods=METHODS,
+    ns: Iterable[int] = NS,
+    methods: Sequence[tuple[int, str]] = METHODS,
     cases: int = 3,
     seed: int = 2026,
     progress: Callable[[str], None] | None = None,
@@ -307,7 +317,7 @@ def run_controller_table(
                     raise RuntimeError(f"sy_controller_step returned {out.status} (N={n})")
                 degraded += int(out.status > 0)
                 cyc.append(res.cycles)
-                cyw.append(res.cycles_wait)
+                cyw.append(cast(int, res.cycles_wait))  # flash: an int
                 its.append(out.qp_iterations)
             row = ControllerRow(
                 n,

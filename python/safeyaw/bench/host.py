@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -26,7 +27,10 @@ class HostTiming:
         return self.reference_ns / self.core_ns
 
 
-def _ns_per_call(fn: Callable[[], object], budget_s: float, repeats: int = 3) -> float:
+_Call = Callable[[], object]
+
+
+def _ns_per_call(fn: _Call, budget_s: float, repeats: int = 3) -> float:
     """Best of ``repeats`` runs, each of as many calls as fit in ``budget_s / repeats``."""
     fn()  # warm up (imports, caches)
     calls = 1
@@ -48,7 +52,7 @@ def _ns_per_call(fn: Callable[[], object], budget_s: float, repeats: int = 3) ->
     return best
 
 
-def _cases(n: int, seed: int) -> dict[str, tuple]:
+def _cases(n: int, seed: int) -> dict[str, tuple[object, ...]]:
     rng = np.random.default_rng(seed)
     pois = PointsOfInterest(
         r=rng.uniform(0.3, 3.0, n),
@@ -72,7 +76,7 @@ def _cases(n: int, seed: int) -> dict[str, tuple]:
     }
 
 
-def run_host(ns=(2, 20), budget_s: float = 0.3, seed: int = 7) -> list[HostTiming]:
+def run_host(ns: Iterable[int] = (2, 20), budget_s: float = 0.3, seed: int = 7) -> list[HostTiming]:
     """Time every shared function of the two implementations on the same inputs."""
     from safeyaw import core, reference
 
@@ -82,8 +86,9 @@ def run_host(ns=(2, 20), budget_s: float = 0.3, seed: int = 7) -> list[HostTimin
             c_fn, r_fn = getattr(core, name, None), getattr(reference, name, None)
             if c_fn is None or r_fn is None:
                 continue
-            c_ns = _ns_per_call(lambda f=c_fn, a=args: f(*a), budget_s)
-            r_ns = _ns_per_call(lambda f=r_fn, a=args: f(*a), budget_s)
+            # mypy cannot infer a lambda with defaults (they bind this iteration's values)
+            c_ns = _ns_per_call(cast(_Call, lambda f=c_fn, a=args: f(*a)), budget_s)
+            r_ns = _ns_per_call(cast(_Call, lambda f=r_fn, a=args: f(*a)), budget_s)
             out.append(HostTiming(name, n, c_ns, r_ns))
     return out
 

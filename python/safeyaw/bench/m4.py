@@ -22,11 +22,14 @@ import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 from elftools.elf.constants import SH_FLAGS
 from elftools.elf.elffile import ELFFile
 from elftools.elf.sections import SymbolTableSection
-from unicorn import (
+
+# mypy reads unicorn's Python 2 module, which does not re-export Uc and UcError.
+from unicorn import (  # type: ignore[attr-defined]
     UC_ARCH_ARM,
     UC_HOOK_CODE,
     UC_HOOK_MEM_READ,
@@ -44,7 +47,14 @@ from unicorn.arm_const import (
     UC_CPU_ARM_CORTEX_M4,
 )
 
-from safeyaw.bench.timing import DEFAULT_REFILL, CycleModel, CycleStats, Decoder, FlashModel
+from safeyaw.bench.timing import (
+    DEFAULT_REFILL,
+    CycleModel,
+    CycleStats,
+    Decoded,
+    Decoder,
+    FlashModel,
+)
 
 ELF_IN_REPO = Path("firmware") / "m4" / "build" / "safeyaw_m4.elf"
 
@@ -117,7 +127,7 @@ class _Trace:
 class M4Emulator:
     """A Cortex-M4 running one ELF (or raw Thumb code) in the STM32F405 memory map."""
 
-    def __init__(self, elf: str | os.PathLike | None = None, *, code: bytes | None = None):
+    def __init__(self, elf: str | os.PathLike[str] | None = None, *, code: bytes | None = None):
         self.symbols: dict[str, tuple[int, int]] = {}
         self._images: list[tuple[int, bytes]] = []
         self._zero: list[tuple[int, int]] = []
@@ -129,11 +139,12 @@ class M4Emulator:
         else:
             self._load_elf(Path(elf) if elf else default_elf())
         self.decoder = Decoder()
-        self._decoded: dict[int, object] = {}
+        self._decoded: dict[int, Decoded] = {}
         self._where: dict[int, str] = {}
         self._hook_set: tuple[bool, bool] | None = None
         self._functions: list[tuple[int, int, str]] | None = None
-        self.uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB)
+        # unicorn's Uc is untyped (mypy reads its Python 2 module): Any.
+        self.uc: Any = cast(Any, Uc(UC_ARCH_ARM, UC_MODE_THUMB))  # type: ignore[no-untyped-call]
         self.uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M4)
         for base, size in MEMORY.values():
             self.uc.mem_map(base, size)
@@ -216,12 +227,12 @@ class M4Emulator:
 
     def core_reg(self, n: int) -> int:
         """Core register r<n> (13 = SP, 14 = LR, 15 = PC)."""
-        return self.uc.reg_read(_CORE_REGS[n])
+        return cast(int, self.uc.reg_read(_CORE_REGS[n]))
 
     def fp_reg(self, n: int) -> float:
         """Single-precision register s<n> as a float."""
         bits = self.uc.reg_read(UC_ARM_REG_S0 + n)
-        return struct.unpack("<f", struct.pack("<I", bits & 0xFFFF_FFFF))[0]
+        return cast(float, struct.unpack("<f", struct.pack("<I", bits & 0xFFFF_FFFF))[0])
 
     # --- running ---------------------------------------------------------------------------
 
@@ -256,7 +267,7 @@ class M4Emulator:
         self.uc.reg_write(UC_ARM_REG_SP, self.initial_sp)
         self.uc.reg_write(UC_ARM_REG_LR, MAGIC_RETURN | 1)
         model = CycleModel(refill, flash_model, self.function_at if profile else None)
-        hooks = []
+        hooks: list[int] = []
         low_sp = [self.initial_sp, *self.stack_region]
         if count:
             trace = _Trace(model)
@@ -289,7 +300,7 @@ class M4Emulator:
             self.uc.reg_read(UC_ARM_REG_R0),
         )
 
-    def _decode(self, address: int):
+    def _decode(self, address: int) -> Decoded:
         d = self._decoded.get(address)
         if d is None:
             d = self.decoder.decode(bytes(self.uc.mem_read(address, 4)), address)
@@ -303,7 +314,7 @@ class M4Emulator:
         if trace.pending_it:
             trace.pending_it.pop(0)
 
-    def _on_code(self, uc, address, size, trace: _Trace) -> None:
+    def _on_code(self, uc: Any, address: int, size: int, trace: _Trace) -> None:
         if trace.pending_it:
             self._drain_it(trace, address)
         d = self._decoded.get(address) or self._decode(address)
@@ -319,11 +330,15 @@ class M4Emulator:
             trace.pending_it = block
 
     @staticmethod
-    def _on_read(uc, access, address, size, value, model: CycleModel) -> None:
+    def _on_read(
+        uc: Any, access: int, address: int, size: int, value: int, model: CycleModel
+    ) -> None:
         model.data_read(address)
 
     @staticmethod
-    def _on_write(uc, access, address, size, value, track: list[int]) -> None:
+    def _on_write(
+        uc: Any, access: int, address: int, size: int, value: int, track: list[int]
+    ) -> None:
         # track = [deepest address written, stack bottom, stack top]
         if track[1] <= address < track[0]:
             track[0] = address

@@ -8,9 +8,11 @@ Inputs go through the flat buffers of ``firmware/m4/bench.h``; the layouts below
 from __future__ import annotations
 
 import math
+import os
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Literal, cast, overload
 
 import numpy as np
 
@@ -94,13 +96,31 @@ def _pad(values: np.ndarray) -> list[float]:
 class M4Perception:
     """``sy_perception_step`` inside the bench ELF."""
 
-    def __init__(self, elf=None) -> None:
+    def __init__(self, elf: str | os.PathLike[str] | None = None) -> None:
         self.emu = M4Emulator(elf)
         abi = read_abi(self.emu)[:5]
         expected = (ABI_MAGIC, ABI_VERSION, MAX_POIS, _IN.size, _OUT.size)
         if abi != expected:
             raise RuntimeError(f"bench ABI {abi} != {expected}: rebuild with `make m4`")
 
+    @overload
+    def run(
+        self,
+        case: PerceptionCase,
+        *,
+        count: Literal[True] = ...,
+        flash: bool | FlashModel = ...,
+        profile: bool = ...,
+    ) -> tuple[PerceptionOutput, RunResult]: ...
+    @overload
+    def run(
+        self,
+        case: PerceptionCase,
+        *,
+        count: bool,
+        flash: bool | FlashModel = ...,
+        profile: bool = ...,
+    ) -> tuple[PerceptionOutput, RunResult | None]: ...
     def run(
         self,
         case: PerceptionCase,
@@ -200,8 +220,8 @@ class TableRow:
 
 def run_table(
     bench: M4Perception,
-    ns=NS,
-    increments_deg=INCREMENTS_DEG,
+    ns: Sequence[int] = NS,
+    increments_deg: Sequence[float] = INCREMENTS_DEG,
     cases: int = 3,
     seed: int = 2026,
     progress: Callable[[str], None] | None = None,
@@ -224,20 +244,20 @@ def run_table(
                 out, res = bench.run(case, flash=cache)
                 check_same_as_plain(out, bench.run(case, count=False)[0], case)
                 if k == 0:
-                    warm = bench.run(case, flash=cache)[1].cycles_wait
+                    warm = cast(int, bench.run(case, flash=cache)[1].cycles_wait)  # flash: an int
                 if out.status < 0:
                     raise RuntimeError(f"sy_perception_step returned {out.status} (N={n})")
                 ins.append(res.instructions)
                 cyc.append(res.cycles)
-                cyw.append(res.cycles_wait)
+                cyw.append(cast(int, res.cycles_wait))  # flash: an int
                 p1.append(res.stats.cycles_at(1))
                 p3.append(res.stats.cycles_at(3))
                 stack = max(stack, res.stack_bytes)
             row = TableRow(
                 n,
                 inc,
-                out.grid_nodes,
-                out.search_points,
+                cast(PerceptionOutput, out).grid_nodes,  # the loop ran (cases >= 1)
+                cast(PerceptionOutput, out).search_points,
                 float(np.mean(ins)),
                 float(np.mean(cyc)),
                 int(max(cyc)),

@@ -8,7 +8,9 @@ record. The problem families are those of :mod:`safeyaw.bench_qp`.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Literal, cast, overload
 
 import numpy as np
 
@@ -33,6 +35,14 @@ class M4QP:
         if len(abi) < 7 or abi[5:7] != sizes:
             raise RuntimeError(f"bench ABI {abi} lacks QP sizes {sizes}: rebuild with `make m4`")
 
+    @overload
+    def run(
+        self, problem: np.void, *, count: Literal[True] = ..., flash: bool = ...
+    ) -> tuple[int, np.void, RunResult]: ...
+    @overload
+    def run(
+        self, problem: np.void, *, count: bool, flash: bool = ...
+    ) -> tuple[int, np.void, RunResult | None]: ...
     def run(
         self, problem: np.void, *, count: bool = True, flash: bool = False
     ) -> tuple[int, np.void, RunResult | None]:
@@ -67,7 +77,9 @@ class QPRow:
         return self.cycles_max / CLOCK_HZ * 1e6
 
 
-def run_qp_table(bench: M4QP, ns=NS, problems: int = 20, seed: int = 7) -> list[QPRow]:
+def run_qp_table(
+    bench: M4QP, ns: Iterable[int] = NS, problems: int = 20, seed: int = 7
+) -> list[QPRow]:
     """Scenario-family problems (moving spheres around a moving UAV) per N."""
     from safeyaw.bench_qp import make_problems
 
@@ -83,7 +95,7 @@ def run_qp_table(bench: M4QP, ns=NS, problems: int = 20, seed: int = 7) -> list[
                 raise RuntimeError(f"sy_qp_solve returned {status} (N={n})")
             infeasible += int(status == 1)
             cyc.append(res.cycles)
-            cyw.append(res.cycles_wait)
+            cyw.append(cast(int, res.cycles_wait))  # flash: an int
             its.append(int(out["iterations"]))
         rows.append(
             QPRow(
@@ -98,6 +110,10 @@ def run_qp_table(bench: M4QP, ns=NS, problems: int = 20, seed: int = 7) -> list[
             )
         )
     return rows
+
+
+#: cycles, N, status and iterations of the worst problem.
+_Worst = tuple[int, int, int, int]
 
 
 @dataclass(frozen=True)
@@ -117,6 +133,7 @@ def run_qp_worst(bench: M4QP, problems: int = 60, seed: int = 7) -> QPWorst:
     from safeyaw.bench_qp import make_problems
 
     probs = make_problems("scenario", problems, seed=seed + 999)
+    worst: _Worst | None
     cyc, worst, infeasible = [], None, 0
     for rec in probs:
         status, out, res = bench.run(rec)
@@ -128,7 +145,8 @@ def run_qp_worst(bench: M4QP, problems: int = 60, seed: int = 7) -> QPWorst:
         cyc.append(res.cycles)
         if worst is None or res.cycles > worst[0]:
             worst = (res.cycles, int(rec["n_cbf"]), status, int(out["iterations"]))
-    return QPWorst(problems, infeasible, float(np.mean(cyc)), *worst)
+    # worst: set by the loop (problems >= 1)
+    return QPWorst(problems, infeasible, float(np.mean(cyc)), *cast(_Worst, worst))
 
 
 def format_qp_table(rows: list[QPRow], worst: QPWorst | None = None) -> str:
@@ -138,6 +156,7 @@ def format_qp_table(rows: list[QPRow], worst: QPWorst | None = None) -> str:
         f"{'N':>3s} {'probs':>5s} {'infeas':>6s} {'iters':>9s} {'cycles':>9s} {'max':>9s} "
         f"{'us':>7s} {'max us':>7s} {'% 2ms max':>9s} {'5WS cyc':>9s}",
     ]
+    r: QPRow | None  # a row, then the row at N (or None) below
     for r in rows:
         lines.append(
             f"{r.n:3d} {r.problems:5d} {r.infeasible:6d} "

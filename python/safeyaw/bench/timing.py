@@ -63,6 +63,7 @@ import math
 from collections import Counter, OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from capstone import CS_ARCH_ARM, CS_MODE_MCLASS, CS_MODE_THUMB, Cs
 from capstone.arm_const import ARM_OP_MEM, ARM_OP_REG, ARM_REG_PC
@@ -130,12 +131,12 @@ _CORE_NAMES = {f"r{i}": i for i in range(13)}
 _CORE_NAMES.update({"sb": 9, "sl": 10, "fp": 11, "ip": 12, "sp": 13, "lr": 14, "pc": 15})
 
 
-def _core(insn, reg: int) -> int:
+def _core(insn: Any, reg: int) -> int:
     """Core register number 0-15 of a capstone register id, or -1 (FP/none)."""
     return _CORE_NAMES.get(insn.reg_name(reg) or "", -1) if reg else -1
 
 
-def _reg_count(insn) -> int:
+def _reg_count(insn: Any) -> int:
     """Registers in a register list, in 32-bit words (a D register counts 2)."""
     words = 0
     for op in insn.operands:
@@ -158,7 +159,7 @@ class Decoder:
             raise ValueError(f"cannot decode instruction at {address:#x}: {code.hex()}")
         return self._classify(insn)
 
-    def _classify(self, insn) -> Decoded:
+    def _classify(self, insn: Any) -> Decoded:
         name = insn.insn_name()
         text = f"{insn.mnemonic} {insn.op_str}".strip()
         ops = insn.operands
@@ -173,6 +174,7 @@ class Decoder:
         if name in MUL_1:
             return Decoded(**common, kind="mul", base=1)
         if name in DIV:
+            regs: tuple[int, int] | list[int]  # the register list below too
             regs = (_core(insn, ops[-2].reg), _core(insn, ops[-1].reg))
             return Decoded(**common, kind="div", base=2, div_regs=regs)
         if name in LOAD_1 or name in STORE_1:
@@ -316,10 +318,10 @@ class CycleStats:
     taken_branches: int = 0
     refills: int = 0  # pipeline refills charged (cycles include refill * refills)
     refill: int = DEFAULT_REFILL
-    unknown: Counter = field(default_factory=Counter)
-    by_kind: Counter = field(default_factory=Counter)  # cycles per instruction kind
-    by_function: Counter = field(default_factory=Counter)  # cycles per function (profile)
-    by_line: Counter = field(default_factory=Counter)  # executions per 16-byte line (profile)
+    unknown: Counter[str] = field(default_factory=Counter)
+    by_kind: Counter[str] = field(default_factory=Counter)  # cycles per instruction kind
+    by_function: Counter[str] = field(default_factory=Counter)  # cycles per function (profile)
+    by_line: Counter[int] = field(default_factory=Counter)  # executions per 16-byte line (profile)
 
     def hot_bytes(self, share: float = 0.9) -> int:
         """Code bytes (16-byte lines, hottest first) that issue ``share`` of the
@@ -365,7 +367,7 @@ class CycleModel:
         self._prev_was_load = False  # previous was a single integer LDR (pipelining)
         self._prev_load_dest = -1
 
-    def execute(self, d: Decoded, regs=None) -> None:
+    def execute(self, d: Decoded, regs: Callable[[int], int] | None = None) -> None:
         self._settle(d.address)
         cycles = d.base
         if d.kind in ("load", "store") and self._prev_was_load:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import Literal, cast, overload
 
 import numpy as np
 
@@ -39,6 +40,16 @@ class M4Tracks:
                 f"bench_tracks_in is {size} B, expected {_IN.size}: rebuild with `make m4`"
             )
 
+    @overload
+    def run(
+        self, n: int, filter_: str, entry: str, rng: np.random.Generator, *,
+        count: Literal[True] = ..., flash: bool = ...,
+    ) -> tuple[int, RunResult]: ...  # fmt: skip
+    @overload
+    def run(
+        self, n: int, filter_: str, entry: str, rng: np.random.Generator, *, count: bool,
+        flash: bool = ...,
+    ) -> tuple[int, RunResult | None]: ...  # fmt: skip
     def run(
         self, n: int, filter_: str, entry: str, rng: np.random.Generator, *, count: bool = True,
         flash: bool = False,
@@ -94,7 +105,7 @@ def run_tracks(bench: M4Tracks, cases: int = 5, seed: int = 2026) -> list[Tracks
                     if status < 0:
                         raise RuntimeError(f"bench_tracks_{entry} returned {status} (N={n})")
                     cyc.append(res.cycles)
-                    cyw.append(res.cycles_wait)
+                    cyw.append(cast(int, res.cycles_wait))  # flash: an int
                 rows.append(TracksRow(n, filter_, entry, cases, float(np.mean(cyc)), int(max(cyc)),
                                       float(np.mean(cyw))))  # fmt: skip
     return rows

@@ -84,6 +84,7 @@ import time
 import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import cast
 
 from safeyaw.cf.names import (
     APP_LOGS,
@@ -424,8 +425,8 @@ class _Var:
 
     def get(self) -> float | int:
         if isinstance(self._key, int):
-            return self._obj[self._key]  # type: ignore[index]
-        return getattr(self._obj, self._key)
+            return cast("float | int", self._obj[self._key])  # type: ignore[index]
+        return cast("float | int", getattr(self._obj, self._key))
 
     def set(self, value: float | int) -> None:
         if isinstance(self._key, int):
@@ -644,6 +645,7 @@ class FakeCrazyflie:
 
     def _serve(self) -> None:
         dt_step = 1.0 / STEP_HZ
+        packet: bytes | None
         next_step = next_stats = next_tel = self.now_s()
         while not self._stop.is_set():
             now = self.now_s()
@@ -837,6 +839,7 @@ class FakeCrazyflie:
         cmd = data[0]
         ident = data[1] if len(data) > 1 else 0
         err = 0
+        block: _LogBlock | None
         if cmd in (6, 7):  # create / append v2: (fetch byte, id u16)*
             if cmd == 6 and ident in self._blocks:
                 err = 17  # EEXIST

@@ -85,6 +85,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass, field
+from typing import cast
 
 __all__ = [
     "MTU",
@@ -140,7 +141,7 @@ def _f32(x: float, name: str = "value") -> float:
     """Round to float32 (IEEE round to nearest even); ValueError naming ``name`` if it
     overflows."""
     try:
-        return struct.unpack("<f", struct.pack("<f", x))[0]
+        return cast(float, struct.unpack("<f", struct.pack("<f", x))[0])
     except OverflowError:
         raise ValueError(f"{name} = {x} overflows float32") from None
 
@@ -158,7 +159,7 @@ def _finite(name: str, value: object) -> float:
 def _int(name: str, value: object, lo: int, hi: int) -> int:
     if isinstance(value, bool) or not hasattr(value, "__index__"):
         raise ValueError(f"{name} must be an int in [{lo}, {hi}], got {value!r}")
-    v = value.__index__()  # type: ignore[attr-defined]
+    v: int = value.__index__()
     if not lo <= v <= hi:
         raise ValueError(f"{name} must be in [{lo}, {hi}], got {v}")
     return v
@@ -363,6 +364,7 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, Detection):
         pos = tuple(_f32(v, "position_m") for v in _vec3("position_m", msg.position_m))
         ident = _int("id", msg.id, 0, 65535)
+        vel: tuple[int, ...]
         if msg.velocity_mps is None:
             vel, flags = (0, 0, 0), 0
         else:
@@ -419,6 +421,7 @@ def encode(msg: Message) -> bytes:
             VERSION, T_REPLAY_STEP, seq, _int("step", msg.step, 0, 65535), flags
         )
     else:  # ReplayResult
+        msg = cast(ReplayResult, msg)
         floats = [_f32(_finite("psi_d_rad", msg.psi_d_rad), "psi_d_rad")]
         floats += [_f32(v, "mu_m_s2") for v in _vec3("mu_m_s2", msg.mu_m_s2)]
         out = _REPLAY_RESULT.pack(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from safeyaw import params
-from safeyaw._core import ffi, lib  # type: ignore[import-not-found]
+from safeyaw._core import ffi, lib
 from safeyaw.errors import SafeyawError, Status
 
 __all__ = ["build_info", "check", "ffi", "lib"]

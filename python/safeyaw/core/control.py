@@ -8,6 +8,8 @@ Negative C statuses raise :class:`safeyaw.SafeyawError` (a ``ValueError``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from safeyaw.core._ffi import check, ffi, lib
@@ -47,11 +49,11 @@ def _opt(values: object | None) -> object:
     return ffi.NULL if values is None else _vec(values)
 
 
-def _arr(cdata: object, n: int) -> np.ndarray:
+def _arr(cdata: Any, n: int) -> np.ndarray:  # cdata: a cffi float[n]
     return np.array([cdata[i] for i in range(n)], dtype=float)
 
 
-def position_params_to_c(params: PositionParams) -> object:
+def position_params_to_c(params: PositionParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_ctl_position_params_t``."""
     c = ffi.new("sy_ctl_position_params_t *")
     for i in range(3):
@@ -60,7 +62,7 @@ def position_params_to_c(params: PositionParams) -> object:
     return c
 
 
-def thrust_params_to_c(params: ThrustParams) -> object:
+def thrust_params_to_c(params: ThrustParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_ctl_thrust_params_t``."""
     c = ffi.new("sy_ctl_thrust_params_t *")
     c.mass_kg = params.mass_kg
@@ -70,7 +72,7 @@ def thrust_params_to_c(params: ThrustParams) -> object:
     return c
 
 
-def attitude_params_to_c(params: AttitudeParams) -> object:
+def attitude_params_to_c(params: AttitudeParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_ctl_attitude_params_t``."""
     c = ffi.new("sy_ctl_attitude_params_t *")
     c.k_q_per_s2 = params.k_q_per_s2
@@ -81,7 +83,7 @@ def attitude_params_to_c(params: AttitudeParams) -> object:
     return c
 
 
-def mixer_params_to_c(params: MixerParams) -> object:
+def mixer_params_to_c(params: MixerParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_ctl_mixer_params_t``."""
     c = ffi.new("sy_ctl_mixer_params_t *")
     c.arm_m = params.arm_m

@@ -9,6 +9,8 @@ parameter; negative C statuses raise :class:`safeyaw.SafeyawError` (a ``ValueErr
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from safeyaw.core._ffi import check, ffi, lib
@@ -48,7 +50,7 @@ __all__ = [
 _WHERE = "controller_step"
 
 
-def perception_params_to_c(params: PerceptionParams) -> object:
+def perception_params_to_c(params: PerceptionParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_perception_params_t``."""
     c = ffi.new("sy_perception_params_t *")
     c.alpha_obs = params.alpha_obs
@@ -60,7 +62,7 @@ def perception_params_to_c(params: PerceptionParams) -> object:
     return c
 
 
-def controller_params_to_c(params: ControllerParams) -> object:
+def controller_params_to_c(params: ControllerParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_controller_params_t``."""
     c = ffi.new("sy_controller_params_t *")
     c.position = position_params_to_c(params.position)[0]
@@ -189,7 +191,14 @@ def _output_from_c(out: object, state: object, work: object) -> ControllerOutput
     )
 
 
-def _checked(vehicle, setpoint, obstacles, t_s, state, params):
+def _checked(
+    vehicle: VehicleState,
+    setpoint: Setpoint,
+    obstacles: object | None,
+    t_s: float,
+    state: ControllerState,
+    params: ControllerParams,
+) -> tuple[Obstacles, float]:
     _check_type("vehicle", vehicle, VehicleState)
     _check_type("setpoint", setpoint, Setpoint)
     _check_type("state", state, ControllerState)

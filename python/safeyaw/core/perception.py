@@ -7,6 +7,7 @@ to float32; outputs come back as float64 arrays (or floats for scalar input).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,7 @@ def _buffer(arr: np.ndarray) -> object:
     return ffi.cast("float *", ffi.from_buffer(arr))
 
 
-def sensor_to_c(sensor: Sensor) -> object:
+def sensor_to_c(sensor: Sensor) -> Any:  # a cffi struct pointer
     """Fill an ``sy_sensor_t`` from a :class:`~safeyaw.Sensor`."""
     if sensor.range > DISTANCE_MAX_M:
         raise ValueError(f"range must be <= {DISTANCE_MAX_M:g} m for the C core")
@@ -68,7 +69,7 @@ def sensor_to_c(sensor: Sensor) -> object:
     return c
 
 
-def search_to_c(search: YawSearch) -> object:
+def search_to_c(search: YawSearch) -> Any:  # a cffi struct pointer
     """Fill an ``sy_search_t`` from a :class:`~safeyaw.YawSearch`."""
     c = ffi.new("sy_search_t *")
     c.increment_rad = search.increment
@@ -78,7 +79,7 @@ def search_to_c(search: YawSearch) -> object:
     return c
 
 
-def pois_to_c(pois: PointsOfInterest) -> object:
+def pois_to_c(pois: PointsOfInterest) -> Any:  # a cffi struct pointer
     """Fill an ``sy_pois_t``; checks the C core's capacity and bounds by name."""
     if pois.count > MAX_POIS:
         raise ValueError(f"pois has {pois.count} points; the C core holds at most {MAX_POIS}")
@@ -141,7 +142,9 @@ def confidence(tau: np.ndarray | float, beta_obs: float, lam: float) -> np.ndarr
     return _out(out, arr.shape)
 
 
-def density(r: np.ndarray | float, theta: np.ndarray | float, pois: PointsOfInterest):
+def density(
+    r: np.ndarray | float, theta: np.ndarray | float, pois: PointsOfInterest
+) -> np.ndarray | float:
     """Phi(r, theta) (eq. PolarDensityFunction); r and theta broadcast together."""
     r_arr, theta_arr = np.broadcast_arrays(np.asarray(r, float), np.asarray(theta, float))
     if not np.all(np.isfinite(r_arr)) or np.any(r_arr < 0) or np.any(r_arr > DISTANCE_MAX_M):
@@ -162,7 +165,9 @@ def quality(delta: np.ndarray | float, sensor: Sensor) -> np.ndarray | float:
     return _out(out, shape)
 
 
-def radial_integral(theta: np.ndarray | float, pois: PointsOfInterest, sensor: Sensor):
+def radial_integral(
+    theta: np.ndarray | float, pois: PointsOfInterest, sensor: Sensor
+) -> np.ndarray | float:
     """H(theta) = int_0^rho Phi r dr, in closed form with atan2."""
     x, shape = _angles("theta", theta)
     out = np.empty_like(x)

@@ -7,7 +7,10 @@ problems in one C loop (``sy_qp_solve_batch``) for sweeps and benchmarks.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from safeyaw.core._ffi import check, ffi, lib
 from safeyaw.errors import SafeyawError, Status
@@ -41,7 +44,7 @@ problem_dtype = _struct_dtype("sy_qp_problem_t")
 result_dtype = _struct_dtype("sy_qp_result_t")
 
 
-def _settings() -> object:
+def _settings() -> Any:  # a cffi sy_qp_settings_t *
     s = ffi.new("sy_qp_settings_t *")
     s[0] = lib.sy_qp_settings_default()
     return s
@@ -79,7 +82,17 @@ def _result(rec: np.ndarray) -> QPResult:
     )
 
 
-def solve_safety_qp(mu_d, A_cbf, b_cbf, a_clf, b_clf, mu_min, mu_max, h_diag, xi) -> QPResult:
+def solve_safety_qp(
+    mu_d: ArrayLike,
+    A_cbf: ArrayLike,
+    b_cbf: ArrayLike,
+    a_clf: ArrayLike,
+    b_clf: float,
+    mu_min: ArrayLike,
+    mu_max: ArrayLike,
+    h_diag: ArrayLike,
+    xi: float,
+) -> QPResult:
     """Solve eq. ``QPFilter`` with the C solver; see :func:`safeyaw.reference.solve_safety_qp`.
 
     Parameters

@@ -6,6 +6,8 @@ result classes. Negative C statuses raise :class:`safeyaw.SafeyawError` (a ``Val
 
 from __future__ import annotations
 
+from typing import Any
+
 from safeyaw.core._ffi import check, ffi, lib
 from safeyaw.core.control import _arr, _opt, _vec
 from safeyaw.reference.safety import CbfParams, CbfRow, ClfParams, ClfRow
@@ -13,7 +15,7 @@ from safeyaw.reference.safety import CbfParams, CbfRow, ClfParams, ClfRow
 __all__ = ["cbf_params_to_c", "cbf_row", "clf_params_to_c", "clf_row"]
 
 
-def cbf_params_to_c(params: CbfParams) -> object:
+def cbf_params_to_c(params: CbfParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_cbf_params_t``."""
     c = ffi.new("sy_cbf_params_t *")
     c.radius_m = params.radius_m
@@ -22,7 +24,7 @@ def cbf_params_to_c(params: CbfParams) -> object:
     return c
 
 
-def clf_params_to_c(params: ClfParams) -> object:
+def clf_params_to_c(params: ClfParams) -> Any:  # a cffi struct pointer
     """Fill an ``sy_clf_params_t``."""
     c = ffi.new("sy_clf_params_t *")
     for i in range(6):

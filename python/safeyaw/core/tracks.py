@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -228,7 +229,7 @@ def obstacle_set_from_c(out: object) -> ObstacleSet:
 def _set_from_c(out: object, status: Status) -> ObstacleSet:
     n = int(out.count)  # type: ignore[attr-defined]
 
-    def mat(field: object) -> np.ndarray:
+    def mat(field: Any) -> np.ndarray:  # field: a cffi float[n][3]
         return np.array([[field[i][k] for k in range(3)] for i in range(n)], dtype=float).reshape(
             n, 3
         )

@@ -105,7 +105,9 @@ def _weights(q_pos: float, q_vel: float, r_acc: float) -> tuple[float, float, fl
     return q_pos, q_vel, r_acc
 
 
-def _double_integrator(q_pos: float, q_vel: float, r_acc: float):
+def _double_integrator(
+    q_pos: float, q_vel: float, r_acc: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     eye = np.eye(3)
     zero = np.zeros((3, 3))
     a = np.block([[zero, eye], [zero, zero]])
@@ -387,7 +389,8 @@ def position_control(
         [_vector("r_d", r_d) - _vector("r", r), _vector("v_d", v_d) - _vector("v", v)]
     )
     a_d = np.zeros(3) if a_d is None else _vector("a_d", a_d)
-    return params.k_lqr @ e + a_d
+    mu_d: np.ndarray = params.k_lqr @ e + a_d
+    return mu_d
 
 
 def desired_attitude(
@@ -443,7 +446,8 @@ def _quat(name: str, q: object) -> np.ndarray:
     n2 = float(q @ q)
     if not 0.25 < n2 < 4.0:
         raise ValueError(f"{name} must have a squared norm in (0.25, 4), got {n2!r}")
-    return q / math.sqrt(n2)
+    unit: np.ndarray = q / math.sqrt(n2)
+    return unit
 
 
 def _hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import IntEnum, IntFlag
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -51,6 +52,9 @@ from safeyaw.reference.explore import EXPLORE_BEARINGS, explore_values
 from safeyaw.reference.perception import confidence, desired_yaw, objective, risk_peak
 from safeyaw.reference.qp import MAX_ABS, MAX_ITER, MAX_OBSTACLES, solve_safety_qp
 from safeyaw.reference.safety import CbfParams, ClfParams, cbf_row, clf_row
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "DISTANCE_MAX_M",
@@ -312,13 +316,13 @@ class ControllerParams:
         set_(self, "look_ahead_min_speed_m_s", speed)
         if not isinstance(self.yaw_shaping, bool):
             raise ValueError(f"yaw_shaping must be a bool, got {self.yaw_shaping!r}")
-        for name, hi, unit in (
+        for name, top, unit in (
             ("yaw_rate_max_rad_s", 100.0, "rad/s"),
             ("yaw_accel_max_rad_s2", 1e4, "rad/s^2"),
         ):
             value = _finite(name, getattr(self, name))
-            if not 0.0 < value <= hi:
-                raise ValueError(f"{name} must be in (0, {hi:g}] {unit}, got {value!r}")
+            if not 0.0 < value <= top:
+                raise ValueError(f"{name} must be in (0, {top:g}] {unit}, got {value!r}")
             set_(self, name, value)
         set_(self, "explore_speed_m_s",
              _in("explore_speed_m_s", self.explore_speed_m_s, 0.0, 100.0, " m/s"))  # fmt: skip
@@ -346,6 +350,13 @@ class VehicleState:
     q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     w_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    if TYPE_CHECKING:
+        # For the type checker only (the dataclass __init__ is used at run time): the
+        # fields take any array_like; __post_init__ stores them as read-only arrays.
+        def __init__(
+            self, r_m: ArrayLike, v_m_s: ArrayLike, q: ArrayLike = ..., w_rad_s: ArrayLike = ...
+        ) -> None: ...
+
     def __post_init__(self) -> None:
         for name, n in (("r_m", 3), ("v_m_s", 3), ("q", 4), ("w_rad_s", 3)):
             arr = _vector(name, getattr(self, name), n)
@@ -365,6 +376,16 @@ class Setpoint:
     v_d_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
     a_d_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
     yaw_d_rad: float | None = None
+
+    if TYPE_CHECKING:
+        # For the type checker only, as VehicleState's.
+        def __init__(
+            self,
+            r_d_m: ArrayLike,
+            v_d_m_s: ArrayLike = ...,
+            a_d_m_s2: ArrayLike = ...,
+            yaw_d_rad: float | None = None,
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         for name in ("r_d_m", "v_d_m_s", "a_d_m_s2"):
@@ -426,7 +447,7 @@ class Obstacles:
             raise ValueError(f"radius_m must lie in [0, {DISTANCE_MAX_M:g}] m")
         if np.any(self.tau_s < 0):
             raise ValueError("tau_s must be >= 0 s")
-        if np.any(self.position_var_m2 < 0):
+        if np.any(cast(np.ndarray, self.position_var_m2) < 0):  # an array after the loop
             raise ValueError("position_var_m2 must be >= 0 m^2")
 
     @property
@@ -485,7 +506,8 @@ class ControllerState:
         object.__setattr__(self, "psi_prev_rad", _wrap(psi))
         if self.psi_cmd_rad is None:
             object.__setattr__(self, "psi_cmd_rad", self.psi_prev_rad)
-        cmd = _in("psi_cmd_rad", self.psi_cmd_rad, -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD, " rad")
+        psi_cmd = cast(float, self.psi_cmd_rad)  # not None: set just above
+        cmd = _in("psi_cmd_rad", psi_cmd, -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD, " rad")
         object.__setattr__(self, "psi_cmd_rad", _wrap(cmd))
         rate = _in("yaw_rate_rad_s", self.yaw_rate_rad_s, -YAW_RATE_STATE_MAX, YAW_RATE_STATE_MAX)
         object.__setattr__(self, "yaw_rate_rad_s", rate)
@@ -651,6 +673,9 @@ def controller_step(
     status = Status.OK
     flags = ControllerFlag.NONE
     n = obs.count
+    # arrays (never None) once Obstacles.__post_init__ has run
+    position_var_m2 = cast(np.ndarray, obs.position_var_m2)
+    accel_mps2 = cast(np.ndarray, obs.accel_mps2)
 
     # 1-3. rows, h at mu_prev, perception input
     rows = []
@@ -659,9 +684,9 @@ def controller_step(
     theta = np.zeros(n)
     for k in range(n):
         radius = params.safety_factor * (obs.radius_m[k] + params.uav_radius_m)
-        if params.cbf_sigma_k > 0.0 and obs.position_var_m2[k] > 0.0:
+        if params.cbf_sigma_k > 0.0 and position_var_m2[k] > 0.0:
             # ours: the uncertain centre widens the barrier, bounded (docs/tracks.md)
-            sigma = math.sqrt(obs.position_var_m2[k])
+            sigma = math.sqrt(position_var_m2[k])
             radius += min(params.cbf_sigma_k * sigma, params.cbf_sigma_max_m)
         cbf = CbfParams(
             radius_m=radius, zeta=params.cbf_zeta, omega_n_rad_s=params.cbf_omega_n_rad_s
@@ -672,7 +697,7 @@ def controller_step(
             obs.position_m[k],
             obs.velocity_mps[k],
             cbf,
-            obs.accel_mps2[k],
+            accel_mps2[k],
             mu=state.mu_prev_m_s2,
         )
         if row.status != Status.OK:
@@ -743,7 +768,7 @@ def controller_step(
         dt = t_s - state.t_prev_s if state.t_prev_s >= 0 else 0.0
         psi_cmd, yaw_rate = shape_yaw(
             psi,
-            state.psi_cmd_rad,
+            cast(float, state.psi_cmd_rad),  # a float after ControllerState.__post_init__
             state.yaw_rate_rad_s,
             dt,
             params.yaw_rate_max_rad_s,

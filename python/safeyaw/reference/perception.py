@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 from functools import cache
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,7 +71,9 @@ def _finite_array(name: str, value: ArrayLike) -> FloatArray:
     return arr
 
 
-def _finite_scalar(name: str, value: Any, low: float | None = None, strict: bool = False) -> float:
+def _finite_scalar(
+    name: str, value: object, low: float | None = None, strict: bool = False
+) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a real scalar, got {type(value).__name__}")
     value = float(value)
@@ -339,7 +340,8 @@ def _bernstein_rho(s: NDArray[np.complex128], mid: FloatArray, half: FloatArray)
     """Bernstein-ellipse parameter of the interval (mid +- half) through the point s."""
     z = (s - mid) / half
     root = np.sqrt(z - 1.0) * np.sqrt(z + 1.0)
-    return np.maximum(np.abs(z + root), np.abs(z - root))
+    rho: FloatArray = np.maximum(np.abs(z + root), np.abs(z - root))
+    return rho
 
 
 def _gamma_per_psi(

@@ -15,8 +15,10 @@ the CBF rows contradict the box, the documented two-phase fallback of
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from safeyaw.errors import SafeyawError, Status
 
@@ -83,7 +85,7 @@ class QPResult:
     active_cbf: tuple[int, ...] = ()
 
 
-def _ldp(M: np.ndarray, d: np.ndarray, max_iter: int) -> tuple[Status, np.ndarray, int, list]:
+def _ldp(M: np.ndarray, d: np.ndarray, max_iter: int) -> tuple[Status, np.ndarray, int, list[int]]:
     """Dual active set for min 1/2 |u|^2 s.t. M u <= d (rows unit length or zero)."""
     n = M.shape[1]
     used = np.any(M != 0.0, axis=1)
@@ -145,7 +147,9 @@ def _ldp(M: np.ndarray, d: np.ndarray, max_iter: int) -> tuple[Status, np.ndarra
         lam = np.append(lam, alpha)
 
 
-def _rows(G: np.ndarray, g: np.ndarray, x0: np.ndarray, xs: np.ndarray):
+def _rows(
+    G: np.ndarray, g: np.ndarray, x0: np.ndarray, xs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Unit LDP rows of G x <= g with x = x0 + xs * u (zero rows stay zero)."""
     V = G * xs
     s = np.linalg.norm(V, axis=1)
@@ -157,7 +161,16 @@ def _rows(G: np.ndarray, g: np.ndarray, x0: np.ndarray, xs: np.ndarray):
     return M, d
 
 
-def _main_rows(A, b, norms, a_clf, b_clf, mu_min, mu_max, relax):
+def _main_rows(
+    A: np.ndarray,
+    b: np.ndarray,
+    norms: np.ndarray,
+    a_clf: np.ndarray,
+    b_clf: float,
+    mu_min: np.ndarray,
+    mu_max: np.ndarray,
+    relax: float,
+) -> tuple[np.ndarray, np.ndarray]:
     n = len(b)
     G = np.zeros((n + 8, 4))
     g = np.zeros(n + 8)
@@ -191,7 +204,17 @@ def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def _validate(mu_d, A_cbf, b_cbf, a_clf, b_clf, mu_min, mu_max, h_diag, xi):
+def _validate(
+    mu_d: ArrayLike,
+    A_cbf: ArrayLike,
+    b_cbf: ArrayLike,
+    a_clf: ArrayLike,
+    b_clf: float,
+    mu_min: ArrayLike,
+    mu_max: ArrayLike,
+    h_diag: ArrayLike,
+    xi: float,
+) -> dict[str, np.ndarray]:
     A = np.array(A_cbf, dtype=float)
     if A.size == 0:
         A = A.reshape(0, 3)
@@ -232,7 +255,17 @@ def _validate(mu_d, A_cbf, b_cbf, a_clf, b_clf, mu_min, mu_max, h_diag, xi):
     return vals
 
 
-def solve_safety_qp(mu_d, A_cbf, b_cbf, a_clf, b_clf, mu_min, mu_max, h_diag, xi) -> QPResult:
+def solve_safety_qp(
+    mu_d: ArrayLike,
+    A_cbf: ArrayLike,
+    b_cbf: ArrayLike,
+    a_clf: ArrayLike,
+    b_clf: float,
+    mu_min: ArrayLike,
+    mu_max: ArrayLike,
+    h_diag: ArrayLike,
+    xi: float,
+) -> QPResult:
     """Solve the CLF-CBF-QP (eq. ``QPFilter``), with the documented fallback.
 
     Parameters
@@ -289,9 +322,19 @@ def solve_safety_qp(mu_d, A_cbf, b_cbf, a_clf, b_clf, mu_min, mu_max, h_diag, xi
     x0 = np.append(mu_d, 0.0)
     xs = 1.0 / np.sqrt(np.append(h, xi))
 
-    def finish(u, W, status, relax, phase, iterations, x_0=x0, x_s=xs, mu=None):
-        if mu is None:
-            mu = np.clip(x_0[:3] + x_s[:3] * u[:3], lo, hi)
+    def finish(
+        u: np.ndarray | None,
+        W: list[int],
+        status: Status,
+        relax: float,
+        phase: int,
+        iterations: int,
+        x_0: np.ndarray = x0,
+        x_s: np.ndarray = xs,
+        mu: np.ndarray | None = None,
+    ) -> QPResult:
+        if mu is None:  # u is given when mu is not
+            mu = np.clip(x_0[:3] + x_s[:3] * cast(np.ndarray, u)[:3], lo, hi)
         delta = max(0.0, float(a_clf @ mu) - b_clf)
         live = ~null
         viol = float(np.max((A[live] @ mu - b[live]) / norms[live])) if np.any(live) else 0.0

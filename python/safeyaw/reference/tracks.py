@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["KalmanParams", "KalmanTrack"]
 
@@ -65,7 +66,7 @@ class KalmanTrack:
     manoeuvres: int = 0
     z_last: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def start(self, z, t_s: float, velocity=None) -> None:
+    def start(self, z: ArrayLike, t_s: float, velocity: ArrayLike | None = None) -> None:
         """A detection at ``t_s`` defines the state: p = z, and v = the measured velocity
         (variance R per s^2) or 0 with variance v_max^2 (any speed up to the cap)."""
         r = self.params.meas_std_m**2
@@ -83,9 +84,10 @@ class KalmanTrack:
         f = np.array([[1.0, dt], [0.0, 1.0]])
         a2 = self.params.accel_std_mps2**2
         q = a2 * np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt**2]])
-        return f @ P0 @ f.T + q
+        out: np.ndarray = f @ P0 @ f.T + q
+        return out
 
-    def update(self, z, t_s: float) -> bool:
+    def update(self, z: ArrayLike, t_s: float) -> bool:
         """A position-only detection at ``t_s`` >= the last one; True if it failed the
         manoeuvre test (the velocity was re-opened)."""
         p = self.params

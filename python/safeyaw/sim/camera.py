@@ -47,15 +47,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["Camera", "Detection", "disc_in_fov", "disc_in_range", "wrap_angle"]
 
 
-def wrap_angle(angle_rad):
+def wrap_angle(angle_rad: ArrayLike) -> np.float64 | NDArray[np.float64]:
     """Wrap an angle (or array of angles) to [-pi, pi), rad."""
-    return (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
+    wrapped = (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
+    return cast("np.float64 | NDArray[np.float64]", wrapped)
 
 
 @dataclass(frozen=True)
@@ -81,28 +84,29 @@ class Detection:
     """
 
     obstacle_id: int
-    position_m: np.ndarray
+    position_m: NDArray[np.float64]
     time_s: float
     range_m: float
     bearing_rad: float
-    velocity_m_s: np.ndarray | None = None
+    velocity_m_s: NDArray[np.float64] | None = None
 
 
-def disc_in_range(rel_xy_m: np.ndarray, radius_m: float, range_m: float) -> np.ndarray:
+def disc_in_range(rel_xy_m: ArrayLike, radius_m: float, range_m: float) -> NDArray[np.bool_]:
     """Rules 1 and 3 of the module docstring (outside the disc, whole disc within the
     range), vectorised over (N, 2) relative centres [m]; (N,) bool."""
     rel = np.atleast_2d(np.asarray(rel_xy_m, dtype=float))
     d = np.hypot(rel[:, 0], rel[:, 1])
-    return (d > radius_m) & (d + radius_m <= range_m)
+    inside: NDArray[np.bool_] = (d > radius_m) & (d + radius_m <= range_m)
+    return inside
 
 
 def disc_in_fov(
-    rel_xy_m: np.ndarray,
+    rel_xy_m: ArrayLike,
     radius_m: float,
-    yaw_rad: float,
+    yaw_rad: float | NDArray[np.float64],
     half_fov_rad: float,
     range_m: float,
-) -> np.ndarray:
+) -> NDArray[np.bool_]:
     """Whole-disc-in-FOV test (rules 1-3 in the module docstring), vectorised.
 
     Parameters
@@ -111,7 +115,7 @@ def disc_in_fov(
         Obstacle centres relative to the UAV in the horizontal plane (world axes).
     radius_m : float, m
         Disc radius.
-    yaw_rad : float, rad
+    yaw_rad : float or (N,) ndarray, rad
         Inertial yaw of the camera axis.
     half_fov_rad : float, rad
         sigma.
@@ -130,7 +134,8 @@ def disc_in_fov(
     d = np.hypot(rel[:, 0], rel[:, 1])
     phi = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - yaw_rad))
     half_angle = np.arcsin(np.clip(radius_m / np.maximum(d, radius_m), 0.0, 1.0))
-    return out & (phi + half_angle <= half_fov_rad)
+    in_fov: NDArray[np.bool_] = out & (phi + half_angle <= half_fov_rad)
+    return in_fov
 
 
 class Camera:
@@ -183,7 +188,7 @@ class Camera:
         """Time between frames (s)."""
         return 1.0 / self.frame_rate_hz
 
-    def frame_times(self, t0_s: float, t1_s: float) -> np.ndarray:
+    def frame_times(self, t0_s: float, t1_s: float) -> NDArray[np.float64]:
         """Capture times k / frame_rate_hz that fall in (t0_s, t1_s] (s).
 
         Parameters
@@ -198,8 +203,12 @@ class Camera:
         return np.arange(k0, k1 + 1) / f
 
     def visible(
-        self, uav_position_m, yaw_rad: float, obstacle_positions_m, radius_m: float
-    ) -> np.ndarray:
+        self,
+        uav_position_m: ArrayLike,
+        yaw_rad: float,
+        obstacle_positions_m: ArrayLike,
+        radius_m: float,
+    ) -> NDArray[np.bool_]:
         """Boolean mask of obstacles whose whole disc is in view (no noise, no frame timing).
 
         Parameters
@@ -217,7 +226,7 @@ class Camera:
         rel = obs[:, :2] - np.asarray(uav_position_m, dtype=float)[:2]
         return self._seen(rel, radius_m, yaw_rad)
 
-    def _seen(self, rel, radius_m, yaw_rad):
+    def _seen(self, rel: NDArray[np.float64], radius_m: float, yaw_rad: float) -> NDArray[np.bool_]:
         if self.all_round:
             return disc_in_range(rel, radius_m, self.range_m)
         return disc_in_fov(rel, radius_m, yaw_rad, self.half_fov_rad, self.range_m)
@@ -225,12 +234,12 @@ class Camera:
     def detect(
         self,
         time_s: float,
-        uav_position_m,
+        uav_position_m: ArrayLike,
         yaw_rad: float,
-        obstacle_positions_m,
+        obstacle_positions_m: ArrayLike,
         radius_m: float,
         rng: np.random.Generator | None = None,
-        obstacle_velocities_m_s=None,
+        obstacle_velocities_m_s: NDArray[np.float64] | None = None,
     ) -> list[Detection]:
         """Detections of one frame captured at ``time_s``.
 
@@ -264,12 +273,15 @@ class Camera:
         noisy = self.noise_std_m > 0.0 or self.noise_per_m > 0.0
         if noisy and rng is None and len(seen):
             raise ValueError("camera noise is on: pass rng (a numpy.random.Generator)")
-        out = []
+        out: list[Detection] = []
         for i in seen:
             d = float(math.hypot(rel[i, 0], rel[i, 1]))
             pos = obs[i].copy()
             if noisy:
-                pos[:2] += rng.normal(0.0, self.noise_std_m + self.noise_per_m * d, size=2)
+                # rng is not None here: checked above whenever a detection is noisy
+                pos[:2] += cast(np.random.Generator, rng).normal(
+                    0.0, self.noise_std_m + self.noise_per_m * d, size=2
+                )
             pos.setflags(write=False)
             bearing = float(wrap_angle(math.atan2(rel[i, 1], rel[i, 0])))
             vel = None

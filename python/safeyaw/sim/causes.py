@@ -46,7 +46,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -195,7 +195,8 @@ def flight_cause(
         return CollisionCause(flight, method, m.crash, ("crash",), "crash")
     rec = run_flight(scenario, flight, method, seed, replace(options, record=True))
     assert rec.metrics == m, "the recorded flight must be the same flight"
-    return classify(scenario, scenario.obstacle_set(flight, seed), rec.trace, flight, method)
+    trace = cast("dict[str, Any]", rec.trace)  # recorded: not None
+    return classify(scenario, scenario.obstacle_set(flight, seed), trace, flight, method)
 
 
 #: ``safeyaw causes --help``, for users.
@@ -280,7 +281,9 @@ def format_table(results: dict[str, list[CollisionCause | None]], title: str = "
     return "\n".join(lines)
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> argparse.ArgumentParser:
     """Register ``safeyaw causes``."""
     from safeyaw.montecarlo import add_study_arguments
 

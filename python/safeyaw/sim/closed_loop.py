@@ -86,10 +86,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from safeyaw.core._ffi import ffi, lib
 from safeyaw.errors import SafeyawError, Status
@@ -102,10 +104,13 @@ from safeyaw.reference.controller import (
     VehicleState,
     YawMethod,
 )
-from safeyaw.sim.camera import disc_in_fov, disc_in_range
+from safeyaw.sim.camera import Detection, disc_in_fov, disc_in_range
 from safeyaw.sim.obstacles import ObstacleSet
 from safeyaw.sim.plant import compiled_constants, list_stepper, make_state, quat_from_yaw
 from safeyaw.sim.scenario import Scenario, min_distance_no_avoidance
+
+if TYPE_CHECKING:
+    from safeyaw.core.tracks import Tracks
 
 __all__ = [
     "METHODS",
@@ -215,7 +220,7 @@ class FlightMetrics:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (inf becomes None)."""
 
-        def clean(v):
+        def clean(v: object) -> object:
             if isinstance(v, float) and not math.isfinite(v):
                 return None
             if isinstance(v, list):
@@ -301,11 +306,17 @@ def controller_params(
 
 # ------------------------------------------------------------------ controller steppers
 
+#: One controller step's outputs: motor forces [N], mu [m/s^2], psi_d [rad], QP status,
+#: controller status, tracks seen, ``ControllerFlag`` bits.
+_StepOutput = tuple[list[float], list[float], float, int, int, int, int]
+#: Tick times [s] (float64, typed as numpy infers ``arange(n) * dt``).
+_Times = NDArray[np.floating[Any]]
+
 
 class _CoreStepper:
     """sy_controller_step with every struct allocated once; tracks predicted in place."""
 
-    def __init__(self, params: ControllerParams, tracks) -> None:
+    def __init__(self, params: ControllerParams, tracks: Tracks) -> None:
         from safeyaw.core.controller import controller_params_to_c
 
         self._lib = lib
@@ -321,7 +332,10 @@ class _CoreStepper:
         if status < 0:
             raise SafeyawError(status, "closed_loop", "sy_controller_state_init")
 
-    def step(self, t, s, rd, vd, ad):
+    def step(
+        self, t: float, s: Sequence[float], rd: Sequence[float], vd: Sequence[float],
+        ad: Sequence[float],
+    ) -> _StepOutput:  # fmt: skip
         lib, inp, out = self._lib, self._inp, self._out
         status = lib.sy_tracks_predict(self._tracks, t, self._obs)
         if status < 0:
@@ -369,7 +383,9 @@ class _CoreStepper:
         return (*(np.array(list(a)[:n]) for a in arrays), explore)
 
 
-def _obstacle_arrays(ids, pos, vel, tau) -> tuple[np.ndarray, ...]:
+def _obstacle_arrays(
+    ids: Sequence[int] | NDArray[Any], pos: ArrayLike, vel: ArrayLike, tau: ArrayLike
+) -> tuple[np.ndarray, ...]:
     n = len(ids)
     return (
         np.asarray(ids, dtype=int),
@@ -382,7 +398,7 @@ def _obstacle_arrays(ids, pos, vel, tau) -> tuple[np.ndarray, ...]:
 class _ReferenceStepper:
     """safeyaw.reference.controller_step on the same tracks (float64, slow)."""
 
-    def __init__(self, params: ControllerParams, tracks) -> None:
+    def __init__(self, params: ControllerParams, tracks: Tracks) -> None:
         from safeyaw.reference.controller import controller_step
 
         self._step = controller_step
@@ -390,7 +406,10 @@ class _ReferenceStepper:
         self._tracks = tracks
         self._state = ControllerState()
 
-    def step(self, t, s, rd, vd, ad):
+    def step(
+        self, t: float, s: Sequence[float], rd: Sequence[float], vd: Sequence[float],
+        ad: Sequence[float],
+    ) -> _StepOutput:  # fmt: skip
         obs = self._tracks.predict(t)
         self._obs = obs
         vehicle = VehicleState(r_m=s[0:3], v_m_s=s[3:6], q=s[6:10], w_rad_s=s[10:13])
@@ -475,7 +494,7 @@ def fly(
         scenario, obstacles, options, t, pos_log, vel_log, q_log, mu_arr, rd_all,
         log.qp[:n_done], log.status[:n_done], sensing.detections, log.crash,
     )  # fmt: skip
-    trace = None
+    trace: dict[str, Any] | None = None
     if options.record:
         trace = {
             "t_s": t,
@@ -508,8 +527,8 @@ class _Sensing:
     delivery ticks (capture + latency); the compiled loop runs straight through the others.
     """
 
-    def __init__(self, scenario: Scenario, obstacles: ObstacleSet, t: np.ndarray, tracks,
-                 noise_rng: np.random.Generator | None) -> None:  # fmt: skip
+    def __init__(self, scenario: Scenario, obstacles: ObstacleSet, t: _Times,
+                 tracks: Tracks, noise_rng: np.random.Generator | None) -> None:  # fmt: skip
         cam_cfg = scenario.camera
         self.camera = cam_cfg.camera()
         dt_c = scenario.timing.control_dt_s
@@ -524,11 +543,11 @@ class _Sensing:
         self.noise_rng = noise_rng
         self.update = tracks.update
         self.detections: list[tuple[float, int]] = []
-        self.pending: list[tuple[int, list]] = []  # (delivery tick, detections)
+        self.pending: list[tuple[int, list[Detection]]] = []  # (delivery tick, detections)
         self.cost_s = 0.0
         self.frame_index: dict[int, int] = {}
-        self.truth_at_capture = None
-        self.velocity_at_capture = None
+        self.truth_at_capture: NDArray[np.float64] | None = None
+        self.velocity_at_capture: NDArray[np.float64] | None = None
         ticks: set[int] = set()
         if self.n_obs:
             self.truth_at_capture = obstacles.positions(t[capture_tick])  # (F, N, 3)
@@ -540,15 +559,16 @@ class _Sensing:
             }
         self.ticks = sorted(k for k in ticks if k < n_ticks)
 
-    def at_tick(self, k: int, s) -> None:
+    def at_tick(self, k: int, s: Sequence[float]) -> None:
         """Tick k with plant state s (a sequence of 17 floats): capture, then deliveries."""
         c0 = time.perf_counter()
         tk = float(self.t[k])
         i = self.frame_index.get(k)
         if i is not None:
             vel = None if self.velocity_at_capture is None else self.velocity_at_capture[i]
+            truth = cast("NDArray[np.float64]", self.truth_at_capture)  # set: a frame exists
             dets = self.camera.detect(
-                tk, s[0:3], _yaw(s), self.truth_at_capture[i], self.radius, self.noise_rng, vel
+                tk, s[0:3], _yaw(s), truth[i], self.radius, self.noise_rng, vel
             )
             if dets:
                 self.pending.append((k + self.latency_ticks, dets))
@@ -595,15 +615,21 @@ def _controller_error(status: int, where: str, t_s: float) -> str:
     return f"controller error: {SafeyawError(status, 'closed_loop', f'{where} at t = {t_s:.3f} s')}"
 
 
-def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_all, ad_all):
+def _fly_python(
+    scenario: Scenario, params: ControllerParams, options: FlightOptions, tracks: Tracks,
+    sensing: _Sensing, s0: NDArray[np.float64], t: _Times,
+    rd_all: NDArray[np.float64], vd_all: NDArray[np.float64], ad_all: NDArray[np.float64],
+) -> _FlightLog:  # fmt: skip
     """The reference loop: the Python plant and the chosen controller, tick by tick."""
     n_ticks = len(t)
     log = _FlightLog.empty(n_ticks)
     stepper = (_CoreStepper if options.backend == "core" else _ReferenceStepper)(params, tracks)
     tim = scenario.timing
     advance = list_stepper(scenario.vehicle, tim.physics_dt_s, tim.physics_steps_per_control)
-    rd_l, vd_l, ad_l = rd_all.tolist(), vd_all.tolist(), ad_all.tolist()
-    s_l = s0.tolist()
+    rd_l: list[list[float]] = rd_all.tolist()
+    vd_l: list[list[float]] = vd_all.tolist()
+    ad_l: list[list[float]] = ad_all.tolist()
+    s_l: list[float] = s0.tolist()
     record_perception = options.record and options.backend == "core"
     if record_perception:
         log.perception = []
@@ -629,10 +655,11 @@ def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_al
             break
         c2 = clock()
         log.cost_control_s += c2 - c1
-        if record_perception:
-            log.perception.append(stepper.perception_input())
-        if options.record:
-            log.tracks.append(stepper.tracks_input())
+        if record_perception:  # the core stepper; log.perception is a list
+            perception = cast("list[tuple[np.ndarray, ...]]", log.perception)
+            perception.append(cast(_CoreStepper, stepper).perception_input())
+        if options.record:  # log.tracks is a list
+            cast("list[tuple[np.ndarray, ...]]", log.tracks).append(stepper.tracks_input())
         log.mu[k] = mu
         log.psi[k] = psi_d
         log.qp[k] = qp_status
@@ -649,7 +676,11 @@ def _fly_python(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_al
 _EVENTS = {1: "ground", 2: "flipped"}  # sysim_event_t
 
 
-def _fly_compiled(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_all, ad_all):
+def _fly_compiled(
+    scenario: Scenario, params: ControllerParams, options: FlightOptions, tracks: Tracks,
+    sensing: _Sensing, s0: NDArray[np.float64], t: _Times,
+    rd_all: NDArray[np.float64], vd_all: NDArray[np.float64], ad_all: NDArray[np.float64],
+) -> _FlightLog:  # fmt: skip
     """The same loop with the compiled plant (``_plant.c``): C runs the ticks between
     camera events in one call; Python does the camera and the track updates at them."""
     n_ticks = len(t)
@@ -704,9 +735,9 @@ def _fly_compiled(scenario, params, options, tracks, sensing, s0, t, rd_all, vd_
         event = lib.sysim_act(loop, e)
         if event:
             break
-        if every_tick:
-            log.perception.append(stepper.perception_input())
-            log.tracks.append(stepper.tracks_input())
+        if every_tick:  # log.perception and log.tracks are lists
+            cast("list[tuple[np.ndarray, ...]]", log.perception).append(stepper.perception_input())
+            cast("list[tuple[np.ndarray, ...]]", log.tracks).append(stepper.tracks_input())
         k = e + 1
     if event == 0 and k < n_ticks:
         event = lib.sysim_run(loop, k, n_ticks)
@@ -743,7 +774,7 @@ def run_flight(
 # ------------------------------------------------------------------ metrics
 
 
-def _yaw(s) -> float:
+def _yaw(s: Sequence[float]) -> float:
     w, x, y, z = s[6:10]
     return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
@@ -751,7 +782,8 @@ def _yaw(s) -> float:
 def _yaw_array(q: np.ndarray) -> np.ndarray:
     """Yaw of body x projected on the plane, for (T, 4) quaternions [w, x, y, z]."""
     w, x, y, z = np.asarray(q).T
-    return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    yaw: np.ndarray = np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    return yaw
 
 
 def _share(mask: np.ndarray, where: np.ndarray | None = None) -> float | None:
@@ -765,7 +797,10 @@ def _share(mask: np.ndarray, where: np.ndarray | None = None) -> float | None:
 _METRIC_BLOCK_TICKS = 2048
 
 
-def _distance_and_risk(obstacles, t, pos, vel, mu, k1, k0, rb):
+def _distance_and_risk(
+    obstacles: ObstacleSet, t: _Times, pos: NDArray[np.float64],
+    vel: NDArray[np.float64], mu: NDArray[np.float64], k1: float, k0: float, rb: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
     """True centre distance (T, N) [m], h_k of eq. CBF at the controller's mu (T, N)
     [m/s^2] and the horizontal relative centres (T, N, 2) [m], block by block."""
     n_t, n = len(t), obstacles.count
@@ -785,9 +820,27 @@ def _distance_and_risk(obstacles, t, pos, vel, mu, k1, k0, rb):
     return dist, h, rel_xy
 
 
+class _CommonMetrics(TypedDict):
+    """The :class:`FlightMetrics` fields :func:`_metrics` fills the same way with or
+    without obstacles."""
+
+    qp_status_counts: dict[str, int]
+    status_counts: dict[str, int]
+    tracking_rms_m: float
+    tracking_max_m: float
+    detections: int
+    duration_s: float
+    crashed: bool
+    crash: str | None
+    min_altitude_m: float
+
+
 def _metrics(
-    scenario, obstacles, options, t, pos, vel, q, mu, rd, qp_log, st_log, detections, crash
-):
+    scenario: Scenario, obstacles: ObstacleSet, options: FlightOptions, t: _Times,
+    pos: NDArray[np.float64], vel: NDArray[np.float64], q: NDArray[np.float64],
+    mu: NDArray[np.float64], rd: NDArray[np.float64], qp_log: NDArray[np.int32],
+    st_log: NDArray[np.int32], detections: list[tuple[float, int]], crash: str | None,
+) -> FlightMetrics:  # fmt: skip
     n = obstacles.count
     ok = crash is None
     dc, rb = scenario.collision_distance_m, scenario.barrier_radius_m
@@ -798,7 +851,7 @@ def _metrics(
     st_counts: dict[str, int] = {}
     for code, cnt in zip(*np.unique(np.array(st_log), return_counts=True), strict=True):
         st_counts[Status(int(code)).name] = int(cnt)
-    common = {
+    common: _CommonMetrics = {
         "qp_status_counts": qp_counts,
         "status_counts": st_counts,
         "tracking_rms_m": float(np.sqrt(np.mean(err**2))),

@@ -25,9 +25,11 @@ in [0, 2 pi), and every obstacle at the same ``speed_m_s``. The draw order is fi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["ObstacleSet", "random_obstacles"]
 
@@ -50,12 +52,15 @@ class ObstacleSet:
         Arena walls [min, max]; each span must exceed 2 radius_m.
     """
 
-    start_xy_m: np.ndarray
-    velocity_xy_m_s: np.ndarray
+    start_xy_m: NDArray[np.float64]
+    velocity_xy_m_s: NDArray[np.float64]
     altitude_m: float
     radius_m: float
     arena_x_m: tuple[float, float]
     arena_y_m: tuple[float, float]
+    if TYPE_CHECKING:  # set by __post_init__, not dataclass fields at run time
+        _lo: NDArray[np.float64] = field(init=False, repr=False)
+        _span: NDArray[np.float64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = np.array(self.start_xy_m, dtype=float).reshape(-1, 2)
@@ -87,7 +92,7 @@ class ObstacleSet:
         """Number of obstacles N."""
         return len(self.start_xy_m)
 
-    def _fold(self, t):
+    def _fold(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Folded coordinates: (position (..., N, 2), velocity sign (..., N, 2))."""
         t = np.asarray(t, dtype=float)[..., None, None]
         span = self._span
@@ -98,13 +103,13 @@ class ObstacleSet:
         m += self._lo
         return m, np.where(back, -1.0, 1.0)
 
-    def positions(self, t_s) -> np.ndarray:
+    def positions(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Centres at time(s) ``t_s``: (N, 3) for a scalar time, (T, N, 3) for (T,) times, m."""
         xy, _ = self._fold(t_s)
         z = np.full((*xy.shape[:-1], 1), self.altitude_m)
         return np.concatenate([xy, z], axis=-1)
 
-    def velocities(self, t_s) -> np.ndarray:
+    def velocities(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Velocities at time(s) ``t_s`` (shapes as :meth:`positions`), m/s.
 
         At a bounce instant the post-bounce velocity is returned.
@@ -113,7 +118,9 @@ class ObstacleSet:
         vxy = sign * self.velocity_xy_m_s
         return np.concatenate([vxy, np.zeros((*vxy.shape[:-1], 1))], axis=-1)
 
-    def positions_velocities(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+    def positions_velocities(
+        self, t_s: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """:meth:`positions` and :meth:`velocities` at once (one fold of the motion)."""
         xy, sign = self._fold(t_s)
         p = np.empty((*xy.shape[:-1], 3))
@@ -123,7 +130,7 @@ class ObstacleSet:
         np.multiply(sign, self.velocity_xy_m_s, out=v[..., :2])
         return p, v
 
-    def accelerations(self, t_s) -> np.ndarray:
+    def accelerations(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Accelerations at time(s) ``t_s``: zero between bounces (shapes as above), m/s^2."""
         shape = (*np.shape(t_s), self.count, 3)
         return np.zeros(shape)
@@ -194,4 +201,8 @@ def random_obstacles(
         start[i] = p
         heading[i] = 2.0 * math.pi * rng.random()
     vel = speed_m_s * np.column_stack([np.cos(heading), np.sin(heading)])
-    return ObstacleSet(start, vel, altitude_m, radius_m, tuple(arena_x_m), tuple(arena_y_m))
+    return ObstacleSet(
+        start, vel, altitude_m, radius_m,
+        cast("tuple[float, float]", tuple(arena_x_m)),
+        cast("tuple[float, float]", tuple(arena_y_m)),
+    )  # fmt: skip

@@ -47,9 +47,11 @@ Optional rotor drag: F_drag,b = -c [v_bx, v_by, 0] with v_b = R^T v
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from safeyaw.sim.crazyflie import CRAZYFLIE_21, GRAVITY_M_S2, CrazyflieParams
 
@@ -84,14 +86,25 @@ MOTORS = slice(13, 17)
 DEFAULT_DT_S = 1e-3
 MAX_DT_S = 5e-3  # the issue asks for >= 1 kHz physics; allow up to 200 Hz for experiments
 
+_Col = float | NDArray[np.float64]  # a state component or motor: one vehicle, or N (step_batch)
+#: The unrolled float step: (y[:13], F1..F4, Fcmd1..Fcmd4) -> (y_new, F1..F4 new).
+_FloatStep = Callable[
+    [list[float], float, float, float, float, float, float, float, float],
+    tuple[list[float], float, float, float, float],
+]
+#: :func:`list_stepper`'s ``advance(state, motor_cmd_n) -> state``.
+_ListStepper = Callable[[list[float], Sequence[float]], list[float]]
+#: A quaternion [w, x, y, z] or another short vector of floats.
+_Vec = Sequence[float] | NDArray[np.float64]
+
 
 def make_state(
-    position_m=(0.0, 0.0, 0.0),
-    velocity_m_s=(0.0, 0.0, 0.0),
-    quaternion=(1.0, 0.0, 0.0, 0.0),
-    omega_rad_s=(0.0, 0.0, 0.0),
-    motor_forces_n=(0.0, 0.0, 0.0, 0.0),
-) -> np.ndarray:
+    position_m: ArrayLike = (0.0, 0.0, 0.0),
+    velocity_m_s: ArrayLike = (0.0, 0.0, 0.0),
+    quaternion: ArrayLike = (1.0, 0.0, 0.0, 0.0),
+    omega_rad_s: ArrayLike = (0.0, 0.0, 0.0),
+    motor_forces_n: ArrayLike = (0.0, 0.0, 0.0, 0.0),
+) -> NDArray[np.float64]:
     """Build a plant state vector.
 
     Parameters
@@ -180,7 +193,7 @@ def _constants(params: CrazyflieParams, dt_s: float) -> _Constants:
     return c
 
 
-def _wrench(c: _Constants, f1, f2, f3, f4):
+def _wrench(c: _Constants, f1: _Col, f2: _Col, f3: _Col, f4: _Col) -> tuple[_Col, _Col, _Col, _Col]:
     """Collective thrust and body torques of the X layout (floats or arrays)."""
     return (
         f1 + f2 + f3 + f4,
@@ -190,7 +203,9 @@ def _wrench(c: _Constants, f1, f2, f3, f4):
     )
 
 
-def _motor_lag(c: _Constants, motors, cmd, e):
+def _motor_lag(
+    c: _Constants, motors: Sequence[_Col], cmd: Sequence[_Col], e: float
+) -> tuple[_Col, ...]:
     """Motor thrusts after the part of the step whose decay factor is e = exp(-t / tau_m)."""
     if c.rotor_speed:  # the lag acts on w, proportional to sqrt(F)
         return tuple(
@@ -200,7 +215,7 @@ def _motor_lag(c: _Constants, motors, cmd, e):
     return tuple(u + (f - u) * e for f, u in zip(motors, cmd, strict=True))
 
 
-def _deriv(c: _Constants, y, w):
+def _deriv(c: _Constants, y: Sequence[_Col], w: Sequence[_Col]) -> tuple[_Col, ...]:
     """Time derivative of the 13 rigid-body components y for wrench w = (T, tx, ty, tz)."""
     _px, _py, _pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = y
     thrust, tx, ty, tz = w
@@ -242,7 +257,9 @@ def _deriv(c: _Constants, y, w):
     )
 
 
-def _rk4(c: _Constants, y, motors, cmd):
+def _rk4(
+    c: _Constants, y: Sequence[_Col], motors: Sequence[_Col], cmd: Sequence[_Col]
+) -> tuple[list[_Col], tuple[_Col, ...]]:
     """One RK4 step of the rigid body with exact motor lag; returns (y_new, motors_new)."""
     w0 = _wrench(c, *motors)
     m_half = _motor_lag(c, motors, cmd, c.e_half)
@@ -269,7 +286,7 @@ def _rk4(c: _Constants, y, motors, cmd):
     return out, m_full
 
 
-def _make_float_stepper(c: _Constants):
+def _make_float_stepper(c: _Constants) -> _FloatStep:
     """Unrolled RK4 step on Python floats with the constants bound as locals (fast path).
 
     Same arithmetic as :func:`_rk4` (checked by the tests against :func:`step_batch`).
@@ -284,7 +301,10 @@ def _make_float_stepper(c: _Constants):
     sqrt = math.sqrt
     rotor_speed = c.rotor_speed
 
-    def deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, thrust, tx, ty, tz):
+    def deriv(
+        vx: float, vy: float, vz: float, qw: float, qx: float, qy: float, qz: float,
+        wx: float, wy: float, wz: float, thrust: float, tx: float, ty: float, tz: float,
+    ) -> tuple[float, float, float, float, float, float, float, float, float, float]:  # fmt: skip
         s = thrust * inv_m
         ddx = s * 2.0 * (qx * qz + qw * qy)
         ddy = s * 2.0 * (qy * qz - qw * qx)
@@ -314,7 +334,10 @@ def _make_float_stepper(c: _Constants):
             tz * ijz - az_ * wx * wy,
         )
 
-    def one(y, f1, f2, f3, f4, c1, c2, c3, c4):
+    def one(
+        y: list[float], f1: float, f2: float, f3: float, f4: float,
+        c1: float, c2: float, c3: float, c4: float,
+    ) -> tuple[list[float], float, float, float, float]:  # fmt: skip
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = y
         # Exact motor lag at the RK4 stage times 0, h/2, h.
         if rotor_speed:  # on w, proportional to sqrt(F)
@@ -430,10 +453,10 @@ def _make_float_stepper(c: _Constants):
     return one
 
 
-_FAST: dict[tuple[int, float], tuple[CrazyflieParams, object, _Constants]] = {}
+_FAST: dict[tuple[int, float], tuple[CrazyflieParams, _FloatStep, _Constants]] = {}
 
 
-def _float_stepper(params: CrazyflieParams, dt_s: float):
+def _float_stepper(params: CrazyflieParams, dt_s: float) -> tuple[_FloatStep, _Constants]:
     key = (id(params), dt_s)
     hit = _FAST.get(key)
     if hit is None or hit[0] is not params:
@@ -446,12 +469,12 @@ def _float_stepper(params: CrazyflieParams, dt_s: float):
 
 
 def step(
-    state: np.ndarray,
-    motor_cmd_n,
+    state: NDArray[np.float64] | Sequence[float],
+    motor_cmd_n: NDArray[np.float64] | Sequence[float],
     dt_s: float = DEFAULT_DT_S,
     params: CrazyflieParams = CRAZYFLIE_21,
     n_steps: int = 1,
-) -> np.ndarray:
+) -> NDArray[np.float64]:
     """Advance one vehicle by ``n_steps`` steps, holding the motor commands throughout.
 
     Parameters
@@ -487,7 +510,7 @@ def step(
 
 def list_stepper(
     params: CrazyflieParams = CRAZYFLIE_21, dt_s: float = DEFAULT_DT_S, n_steps: int = 1
-):
+) -> _ListStepper:
     """The arithmetic of :func:`step` as a function on lists, for simulation loops.
 
     Returns ``advance(state, motor_cmd_n) -> state``: ``state`` a list of
@@ -502,7 +525,7 @@ def list_stepper(
     tmax = c.tmax
     steps = range(n_steps)
 
-    def advance(state: list, motor_cmd_n) -> list:
+    def advance(state: list[float], motor_cmd_n: Sequence[float]) -> list[float]:
         c1, c2, c3, c4 = motor_cmd_n
         if not math.isfinite(c1 + c2 + c3 + c4):
             raise ValueError(f"motor_cmd_n must be finite, got {list(motor_cmd_n)!r}")
@@ -521,11 +544,11 @@ def list_stepper(
 
 
 def step_batch(
-    states: np.ndarray,
-    motor_cmd_n: np.ndarray,
+    states: ArrayLike,
+    motor_cmd_n: ArrayLike,
     dt_s: float = DEFAULT_DT_S,
     params: CrazyflieParams = CRAZYFLIE_21,
-) -> np.ndarray:
+) -> NDArray[np.float64]:
     """Advance N vehicles (same parameters) by one step; vectorised over vehicles.
 
     Parameters
@@ -615,17 +638,23 @@ class Plant:
         self.dt_s = float(dt_s)
 
     def step(
-        self, state: np.ndarray, motor_cmd_n, dt_s: float | None = None, n_steps: int = 1
-    ) -> np.ndarray:
+        self,
+        state: NDArray[np.float64] | Sequence[float],
+        motor_cmd_n: NDArray[np.float64] | Sequence[float],
+        dt_s: float | None = None,
+        n_steps: int = 1,
+    ) -> NDArray[np.float64]:
         """:func:`step` with this plant's vehicle (and step size unless ``dt_s`` is given)."""
         dt = self.dt_s if dt_s is None else dt_s
         return step(state, motor_cmd_n, dt, self.params, n_steps)
 
-    def step_batch(self, states: np.ndarray, motor_cmd_n: np.ndarray) -> np.ndarray:
+    def step_batch(self, states: ArrayLike, motor_cmd_n: ArrayLike) -> NDArray[np.float64]:
         """One step of :func:`step_batch` with this plant's vehicle and step."""
         return step_batch(states, motor_cmd_n, self.dt_s, self.params)
 
-    def hover_state(self, position_m=(0.0, 0.0, 1.0), yaw_rad: float = 0.0) -> np.ndarray:
+    def hover_state(
+        self, position_m: ArrayLike = (0.0, 0.0, 1.0), yaw_rad: float = 0.0
+    ) -> NDArray[np.float64]:
         """State at rest at ``position_m`` with yaw ``yaw_rad`` and motors at hover thrust."""
         f = self.params.hover_thrust_per_motor_n
         return make_state(position_m, quaternion=quat_from_yaw(yaw_rad), motor_forces_n=[f] * 4)
@@ -634,7 +663,7 @@ class Plant:
 # ---------------------------------------------------------------- quaternion helpers
 
 
-def quat_multiply(p, q) -> np.ndarray:
+def quat_multiply(p: _Vec, q: _Vec) -> NDArray[np.float64]:
     """Hamilton product p (x) q of quaternions [w, x, y, z]."""
     pw, px, py, pz = p
     qw, qx, qy, qz = q
@@ -648,7 +677,7 @@ def quat_multiply(p, q) -> np.ndarray:
     )
 
 
-def rotation_matrix(q) -> np.ndarray:
+def rotation_matrix(q: _Vec) -> NDArray[np.float64]:
     """Body-to-world rotation matrix R (3, 3) of a unit quaternion [w, x, y, z]."""
     w, x, y, z = q
     return np.array(
@@ -660,12 +689,12 @@ def rotation_matrix(q) -> np.ndarray:
     )
 
 
-def quat_from_yaw(yaw_rad: float) -> np.ndarray:
+def quat_from_yaw(yaw_rad: float) -> NDArray[np.float64]:
     """Quaternion of a pure rotation by ``yaw_rad`` (rad) about world z."""
     return np.array([math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad)])
 
 
-def yaw_from_quat(q) -> float:
+def yaw_from_quat(q: _Vec) -> float:
     """Inertial yaw of the body x axis (the camera axis) projected on the horizontal plane, rad.
 
     This is the psi of the paper's perception: atan2 of the world y and x components of
@@ -675,14 +704,17 @@ def yaw_from_quat(q) -> float:
     return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
 
-def angular_momentum_world(state: np.ndarray, params: CrazyflieParams = CRAZYFLIE_21) -> np.ndarray:
+def angular_momentum_world(
+    state: ArrayLike, params: CrazyflieParams = CRAZYFLIE_21
+) -> NDArray[np.float64]:
     """Angular momentum about the centre of mass in the world frame, R J omega (kg m^2/s)."""
     s = np.asarray(state, float)
     j = np.array([params.inertia_xx_kg_m2, params.inertia_yy_kg_m2, params.inertia_zz_kg_m2])
-    return rotation_matrix(s[QUAT]) @ (j * s[OMEGA])
+    h: NDArray[np.float64] = rotation_matrix(s[QUAT]) @ (j * s[OMEGA])
+    return h
 
 
-def rotational_energy(state: np.ndarray, params: CrazyflieParams = CRAZYFLIE_21) -> float:
+def rotational_energy(state: ArrayLike, params: CrazyflieParams = CRAZYFLIE_21) -> float:
     """Rotational kinetic energy 1/2 omega^T J omega (J)."""
     s = np.asarray(state, float)
     j = np.array([params.inertia_xx_kg_m2, params.inertia_yy_kg_m2, params.inertia_zz_kg_m2])

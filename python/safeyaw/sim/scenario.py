@@ -46,13 +46,19 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from safeyaw.sim.camera import Camera
 from safeyaw.sim.crazyflie import CrazyflieParams
 from safeyaw.sim.obstacles import ObstacleSet, random_obstacles
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+    from safeyaw.core.tracks import TracksParams
 
 __all__ = [
     "PROFILES",
@@ -92,8 +98,8 @@ class ScenarioError(ValueError):
 # ------------------------------------------------------------------ validation helpers
 
 
-def _number(section: str, name: str, value: Any, lo: float, hi: float, *, lo_open=False,
-            hi_open=False, integer=False) -> float | int:  # fmt: skip
+def _number(section: str, name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
+            hi_open: bool = False, integer: bool = False) -> float | int:  # fmt: skip
     key = f"{section}.{name}"
     lb = "(" if lo_open else "["
     ub = ")" if hi_open else "]"
@@ -125,12 +131,13 @@ class _Section:
     """Mixin: validates fields from the class's ``_SPEC`` {name: (lo, hi, options)}."""
 
     _SECTION: ClassVar[str] = ""
-    _SPEC: ClassVar[dict[str, tuple]] = {}
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {}
 
     def __post_init__(self) -> None:
         for name, spec in self._SPEC.items():
             value = getattr(self, name)
             kind = spec[0]
+            v: object
             if kind == "interval":
                 v = _interval(self._SECTION, name, value, spec[1], spec[2])
             elif kind == "choice":
@@ -164,7 +171,10 @@ OPEN_LO = {"lo_open": True}
 # ------------------------------------------------------------------ path-time profile
 
 
-def _progress(t, ramp_s: float, path_s: float):
+_Arrays3 = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+
+
+def _progress(t: ArrayLike, ramp_s: float, path_s: float) -> _Arrays3:
     """Path time P(t) and its first two derivatives (smoothstep ramps at both ends)."""
     t = np.asarray(t, dtype=float)
     end = path_s + ramp_s
@@ -190,35 +200,45 @@ def _progress(t, ramp_s: float, path_s: float):
 class _Reference:
     """Common API of the references: r_d(t), v_d(t), a_d(t) and the path heading."""
 
+    if TYPE_CHECKING:  # what the subclasses define
+        ramp_s: float
+
+        @property
+        def path_time_s(self) -> float: ...
+
+        def _eval(self, t_s: ArrayLike) -> _Arrays3: ...
+
+        def _heading(self, t_s: ArrayLike) -> NDArray[np.float64]: ...
+
     @property
     def duration_s(self) -> float:
         """Time from the start at rest to the end at rest (s)."""
         return self.path_time_s + self.ramp_s
 
-    def position(self, t_s) -> np.ndarray:
+    def position(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """r_d at time(s) ``t_s``: (3,) or (T, 3), m."""
         return self._eval(t_s)[0]
 
-    def velocity(self, t_s) -> np.ndarray:
+    def velocity(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """v_d at time(s) ``t_s``: (3,) or (T, 3), m/s."""
         return self._eval(t_s)[1]
 
-    def acceleration(self, t_s) -> np.ndarray:
+    def acceleration(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """a_d at time(s) ``t_s``: (3,) or (T, 3), m/s^2."""
         return self._eval(t_s)[2]
 
-    def evaluate(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(self, t_s: ArrayLike) -> _Arrays3:
         """(r_d, v_d, a_d) at time(s) ``t_s``, m, m/s, m/s^2."""
         return self._eval(t_s)
 
-    def path_heading_rad(self, t_s) -> np.ndarray:
+    def path_heading_rad(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Heading of the path tangent, atan2(dy/dP, dx/dP), rad (defined at rest too).
 
         This is the look-ahead yaw of the paper's baseline ("psi_d along r_d").
         """
         return self._heading(t_s)
 
-    def _stack(self, x, y, z):
+    def _stack(self, x: ArrayLike, y: ArrayLike, z: float) -> NDArray[np.float64]:
         x, y = np.broadcast_arrays(x, y)
         return np.stack([x, y, np.broadcast_to(z, x.shape)], axis=-1)
 
@@ -256,7 +276,7 @@ class InfinityReference(_Reference, _Section):
     ramp_s: float = 2.0
 
     _SECTION: ClassVar[str] = "reference"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "kind": ("choice", ("infinity",)),
         "center_x_m": ("num", -50.0, 50.0),
         "center_y_m": ("num", -50.0, 50.0),
@@ -286,7 +306,7 @@ class InfinityReference(_Reference, _Section):
         """Phase rate 2 pi / lap_period_s at full speed (rad/s)."""
         return 2.0 * math.pi / self.lap_period_s
 
-    def _eval(self, t_s):
+    def _eval(self, t_s: ArrayLike) -> _Arrays3:
         p, rate, acc = _progress(t_s, self.ramp_s, self.path_time_s)
         om = self.omega_rad_s
         phi, dphi, ddphi = om * p, om * rate, om * acc
@@ -299,7 +319,7 @@ class InfinityReference(_Reference, _Section):
         )
         return r, v, acc3
 
-    def _heading(self, t_s):
+    def _heading(self, t_s: ArrayLike) -> NDArray[np.float64]:
         p, _, _ = _progress(t_s, self.ramp_s, self.path_time_s)
         phi = self.omega_rad_s * p
         return np.arctan2(2 * self.half_width_m * np.cos(2 * phi), self.half_length_m * np.cos(phi))
@@ -338,7 +358,7 @@ class SineReference(_Reference, _Section):
     ramp_s: float = 2.0
 
     _SECTION: ClassVar[str] = "reference"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "kind": ("choice", ("sine",)),
         "x_start_m": ("num", -100.0, 100.0),
         "x_end_m": ("num", -100.0, 100.0),
@@ -367,7 +387,7 @@ class SineReference(_Reference, _Section):
         """Path time from x_start to x_end at full speed (s)."""
         return (self.x_end_m - self.x_start_m) / self.speed_m_s
 
-    def _eval(self, t_s):
+    def _eval(self, t_s: ArrayLike) -> _Arrays3:
         p, rate, acc = _progress(t_s, self.ramp_s, self.path_time_s)
         v0 = self.speed_m_s
         x, dx, ddx = v0 * p, v0 * rate, v0 * acc
@@ -379,13 +399,16 @@ class SineReference(_Reference, _Section):
         a = self._stack(ddx, -amp * k * k * s * dx**2 + amp * k * c * ddx, 0.0)
         return r, v, a
 
-    def _heading(self, t_s):
+    def _heading(self, t_s: ArrayLike) -> NDArray[np.float64]:
         p, _, _ = _progress(t_s, self.ramp_s, self.path_time_s)
         k = 2.0 * math.pi / self.wavelength_m
         return np.arctan2(self.amplitude_m * k * np.cos(k * self.speed_m_s * p), 1.0)
 
 
-_REFERENCES = {"infinity": InfinityReference, "sine": SineReference}
+_REFERENCES: dict[str, type[InfinityReference] | type[SineReference]] = {
+    "infinity": InfinityReference,
+    "sine": SineReference,
+}
 
 
 @dataclass(frozen=True)
@@ -417,7 +440,7 @@ class ObstacleConfig(_Section):
     keepout_m: float = 1.0
 
     _SECTION: ClassVar[str] = "obstacles"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "count": ("int", 0, 32),
         "radius_m": ("num", 0.0, 1.0, OPEN_LO),
         "speed_m_s": ("num", 0.0, 5.0),
@@ -476,7 +499,7 @@ class CameraConfig(_Section):
     velocity: bool = False
 
     _SECTION: ClassVar[str] = "camera"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "half_fov_deg": ("num", 0.0, 90.0, OPEN_LO),
         "range_m": ("num", 0.0, 20.0, OPEN_LO),
         "frame_rate_hz": ("num", 0.0, 1000.0, OPEN_LO),
@@ -546,7 +569,7 @@ class TracksConfig(_Section):
     gate_nis: float = 11.34
 
     _SECTION: ClassVar[str] = "tracks"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "timeout_s": ("num", 0.0, 1e4, OPEN_LO),
         "filter": ("choice", ("alpha-beta", "kalman")),
         "accel_std_mps2": ("num", 0.0, 1e3),
@@ -554,7 +577,7 @@ class TracksConfig(_Section):
         "gate_nis": ("num", 0.0, 1e6, OPEN_LO),
     }
 
-    def params(self):
+    def params(self) -> TracksParams:
         """The :class:`safeyaw.core.tracks.TracksParams` of these settings."""
         from safeyaw.core.tracks import TracksParams
 
@@ -587,7 +610,7 @@ class SafetyConfig(_Section):
     uncertainty_max_m: float = 0.3
 
     _SECTION: ClassVar[str] = "safety"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "safety_factor": ("num", 1.0, 10.0),
         "uncertainty_k": ("num", 0.0, 10.0),
         "uncertainty_max_m": ("num", 0.0, 10.0),
@@ -618,7 +641,7 @@ class YawConfig(_Section):
     accel_max_rad_s2: float = 23.0
 
     _SECTION: ClassVar[str] = "yaw"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "shaping": ("bool",),
         "rate_max_rad_s": ("num", 0.0, 100.0, OPEN_LO),
         "accel_max_rad_s2": ("num", 0.0, 1e4, OPEN_LO),
@@ -644,7 +667,7 @@ class TimingConfig(_Section):
     hold_s: float = 0.0
 
     _SECTION: ClassVar[str] = "timing"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "physics_dt_s": ("num", 0.0, 1e-3, OPEN_LO),
         "control_dt_s": ("num", 0.0, 0.1, OPEN_LO),
         "hold_s": ("num", 0.0, 60.0),
@@ -683,7 +706,7 @@ class StudyConfig(_Section):
     seed: int = 0
 
     _SECTION: ClassVar[str] = "study"
-    _SPEC: ClassVar[dict[str, tuple]] = {
+    _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "flights": ("int", 1, 100000),
         "seed": ("int", 0, 2**63 - 1),
     }
@@ -793,7 +816,10 @@ class Scenario:
 # ------------------------------------------------------------------ dict / TOML round trip
 
 
-def _build(cls, section: str, table: Any, key_prefix: str | None = None):
+_D = TypeVar("_D", bound="DataclassInstance")
+
+
+def _build(cls: type[_D], section: str, table: Any, key_prefix: str | None = None) -> _D:
     prefix = key_prefix or section
     if not isinstance(table, dict):
         raise ScenarioError(prefix, "must be a table")
@@ -851,7 +877,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         raise ScenarioError("reference.kind", f"must be one of {list(_REFERENCES)}, got {kind!r}")
     reference = _build(_REFERENCES[kind], "reference", ref_table)
     vehicle = _build(CrazyflieParams, "vehicle", data.get("vehicle", {}))
-    parts = {s: _build(cls, s, data.get(s, {})) for s, cls in _SECTIONS.items()}
+    parts: dict[str, Any] = {s: _build(cls, s, data.get(s, {})) for s, cls in _SECTIONS.items()}
     return Scenario(name=name, description=description, reference=reference, vehicle=vehicle,
                     **parts)  # fmt: skip
 
@@ -859,8 +885,8 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     """The TOML-shaped dict of a scenario (every key, defaults included)."""
 
-    def table(obj) -> dict[str, Any]:
-        out = {}
+    def table(obj: DataclassInstance) -> dict[str, Any]:
+        out: dict[str, Any] = {}
         for f in fields(obj):
             v = getattr(obj, f.name)
             out[f.name] = list(v) if isinstance(v, tuple) else v
@@ -1034,7 +1060,7 @@ class FlightOutcome:
 
 
 def flight_outcome(
-    scenario: Scenario, obstacles: ObstacleSet, times_s, uav_positions_m
+    scenario: Scenario, obstacles: ObstacleSet, times_s: ArrayLike, uav_positions_m: ArrayLike
 ) -> FlightOutcome:
     """Classify a flown trajectory as collision-free and/or safe (rule in the module docstring).
 
