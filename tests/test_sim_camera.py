@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from safeyaw.sim.camera import Camera, disc_in_fov, wrap_angle
+from safeyaw.angles import wrap_pi
+from safeyaw.sim.camera import Camera, disc_in_fov
 
 SIGMA = math.radians(43.5)
 RHO = 1.5
@@ -72,7 +73,7 @@ def test_behind_and_wrapped_bearings():
     # yaw just below +pi, obstacle just above -pi: the same direction after wrapping.
     assert c.visible((0, 0, 1), math.pi - 0.01, at(1.0, -math.pi + 0.01), R)[0]
     np.testing.assert_allclose(
-        wrap_angle([3 * math.pi, -3 * math.pi + 0.1]), [-math.pi, -math.pi + 0.1]
+        wrap_pi([3 * math.pi, -3 * math.pi + 0.1]), [math.pi, -math.pi + 0.1]
     )
 
 

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
+from safeyaw.angles import wrap_pi
 from safeyaw.errors import Status
 from safeyaw.params import PointsOfInterest, Sensor, YawSearch
 from safeyaw.reference.control import (
@@ -119,12 +120,6 @@ def _rank(status: Status) -> int:
 
 def _worse(a: Status, b: Status) -> Status:
     return b if _rank(b) > _rank(a) else a
-
-
-def _wrap(angle: float) -> float:
-    """Wrap into (-pi, pi]."""
-    w = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if w <= -math.pi else w
 
 
 def _in(name: str, value: float, lo: float, hi: float, unit: str = "") -> float:
@@ -503,12 +498,12 @@ class ControllerState:
         mu.setflags(write=False)
         object.__setattr__(self, "mu_prev_m_s2", mu)
         psi = _in("psi_prev_rad", self.psi_prev_rad, -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD, " rad")
-        object.__setattr__(self, "psi_prev_rad", _wrap(psi))
+        object.__setattr__(self, "psi_prev_rad", wrap_pi(psi))
         if self.psi_cmd_rad is None:
             object.__setattr__(self, "psi_cmd_rad", self.psi_prev_rad)
         psi_cmd = cast(float, self.psi_cmd_rad)  # not None: set just above
         cmd = _in("psi_cmd_rad", psi_cmd, -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD, " rad")
-        object.__setattr__(self, "psi_cmd_rad", _wrap(cmd))
+        object.__setattr__(self, "psi_cmd_rad", wrap_pi(cmd))
         rate = _in("yaw_rate_rad_s", self.yaw_rate_rad_s, -YAW_RATE_STATE_MAX, YAW_RATE_STATE_MAX)
         object.__setattr__(self, "yaw_rate_rad_s", rate)
         clear = _vector("explore_clear", self.explore_clear, EXPLORE_BEARINGS)
@@ -590,14 +585,14 @@ def shape_yaw(
     if not dt_s > 0.0:
         return psi_cmd, rate
     dt = min(dt_s, YAW_SHAPING_DT_MAX_S)
-    err = _wrap(psi_d - psi_cmd)
+    err = wrap_pi(psi_d - psi_cmd)
     # Braking at accel_max in steps of dt covers v dt (1 + 2 + ... ) = v^2 / (2 a) + v dt / 2:
     # the largest speed that still stops within |err| solves that for v.
     half = 0.5 * accel_max * dt
     stop = math.sqrt(half * half + 2.0 * accel_max * abs(err)) - half
     goal = math.copysign(min(rate_max, stop, abs(err) / dt), err)
     new_rate = rate + min(max(goal - rate, -accel_max * dt), accel_max * dt)
-    return _wrap(psi_cmd + new_rate * dt), new_rate
+    return wrap_pi(psi_cmd + new_rate * dt), new_rate
 
 
 def _perceive(
@@ -613,7 +608,7 @@ def _perceive(
     (with the exploration values ``explore`` added, if given)."""
     status = Status.OK
     if len(h) == 0 and explore is None:
-        return _wrap(psi_prev), 0.0, status
+        return wrap_pi(psi_prev), 0.0, status
     # eq. Peak with the C core's clamp of the exponent at SY_RISK_EXP_MAX.
     if params.gamma > 0.0 and np.any(-params.gamma * h > _RISK_EXP_MAX):
         h = np.maximum(h, -_RISK_EXP_MAX / params.gamma)
@@ -629,7 +624,7 @@ def _perceive(
     m = params.search.search_steps
     grid = -math.pi + (2.0 * math.pi / m) * np.arange(m)
     gamma_max = float(np.max(objective(grid, pois, params.sensor, explore=explore)))
-    return _wrap(psi_d), gamma_max, status
+    return wrap_pi(psi_d), gamma_max, status
 
 
 def controller_step(
@@ -760,7 +755,7 @@ def controller_step(
             psi = theta[best]
         else:
             flags |= ControllerFlag.YAW_HELD
-    psi = _wrap(psi)
+    psi = wrap_pi(psi)
     status = _worse(status, yaw_status)
 
     # 4b. yaw shaping (ours): the attitude target follows psi_cmd

@@ -34,6 +34,7 @@ from functools import cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from safeyaw.angles import wrap_pi
 from safeyaw.params import PointsOfInterest, Sensor, YawSearch
 from safeyaw.reference.explore import explore_objective
 
@@ -92,13 +93,6 @@ def _check_type(name: str, value: object, cls: type) -> None:
         raise ValueError(
             f"{name} must be a safeyaw.params.{cls.__name__}, got {type(value).__name__}"
         )
-
-
-def _wrap(angle: ArrayLike) -> FloatArray:
-    """Wrap angles to (-pi, pi]."""
-    a = np.asarray(angle, dtype=np.float64)
-    w = np.remainder(a + math.pi, _TWO_PI) - math.pi  # in [-pi, pi)
-    return np.where(w <= -math.pi, w + _TWO_PI, w)
 
 
 def _as_output(arr: FloatArray, like: FloatArray) -> FloatArray | float:
@@ -232,7 +226,7 @@ def quality(delta: ArrayLike, sensor: Sensor) -> FloatArray | float:
     """
     _check_type("sensor", sensor, Sensor)
     d_arr = _finite_array("delta", delta)
-    return _as_output(_quality_wrapped(_wrap(d_arr), sensor), d_arr)
+    return _as_output(_quality_wrapped(np.asarray(wrap_pi(d_arr)), sensor), d_arr)
 
 
 def _quality_wrapped(d: FloatArray, sensor: Sensor) -> FloatArray:
@@ -363,7 +357,7 @@ def _gamma_per_psi(
     width = np.clip(y_star, 1e-12, math.pi)  # substitution phi = width * sinh(u)
 
     # Window of point k in phi = theta - theta_k: centre c = wrap(psi - theta_k), c +- sigma.
-    centre = _wrap(psi[:, None] - th_k[None, :])  # (P, K)
+    centre = wrap_pi(psi[:, None] - th_k[None, :])  # (P, K)
     lo = centre - sigma
     hi = centre + sigma
     # Piece A lies in [-pi, pi]; piece B (shifted by 2 pi) exists when the window crosses +-pi.
@@ -489,7 +483,7 @@ def _objective_bar(
     tol: float = _GAMMA_TOL,
     explore: FloatArray | None = None,
 ) -> FloatArray:
-    d = _wrap(psi - psi_prev)
+    d = wrap_pi(psi - psi_prev)
     gamma = _gamma_per_psi(psi, pois, sensor, tol)
     if explore is not None:
         gamma = gamma + explore_objective(psi, explore, sensor)
@@ -535,7 +529,7 @@ def desired_yaw(
     _check_type("sensor", sensor, Sensor)
     _check_type("search", search, YawSearch)
     psi_prev = _finite_scalar("psi_prev", psi_prev)
-    prev_w = float(_wrap(psi_prev))
+    prev_w = float(wrap_pi(psi_prev))
     ex = None if explore is None else np.asarray(explore, dtype=float)
     no_explore = ex is None or not np.any(ex > 0)
     if (pois.count == 0 or not np.any(pois.alpha > 0)) and no_explore:
@@ -565,4 +559,4 @@ def desired_yaw(
         for x, v in ((float(res.x), -float(res.fun)), (centre, float(vals[j]))):
             if v > best_val:
                 best_psi, best_val = x, v
-    return float(_wrap(best_psi)), best_val
+    return float(wrap_pi(best_psi)), best_val

@@ -52,13 +52,9 @@ from typing import cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Camera", "Detection", "disc_in_fov", "disc_in_range", "wrap_angle"]
+from safeyaw.angles import wrap_pi
 
-
-def wrap_angle(angle_rad: ArrayLike) -> np.float64 | NDArray[np.float64]:
-    """Wrap an angle (or array of angles) to [-pi, pi), rad."""
-    wrapped = (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
-    return cast("np.float64 | NDArray[np.float64]", wrapped)
+__all__ = ["Camera", "Detection", "disc_in_fov", "disc_in_range"]
 
 
 @dataclass(frozen=True)
@@ -132,7 +128,7 @@ def disc_in_fov(
     if not np.any(out):
         return out
     d = np.hypot(rel[:, 0], rel[:, 1])
-    phi = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - yaw_rad))
+    phi = np.abs(wrap_pi(np.arctan2(rel[:, 1], rel[:, 0]) - yaw_rad))
     half_angle = np.arcsin(np.clip(radius_m / np.maximum(d, radius_m), 0.0, 1.0))
     in_fov: NDArray[np.bool_] = out & (phi + half_angle <= half_fov_rad)
     return in_fov
@@ -283,7 +279,7 @@ class Camera:
                     0.0, self.noise_std_m + self.noise_per_m * d, size=2
                 )
             pos.setflags(write=False)
-            bearing = float(wrap_angle(math.atan2(rel[i, 1], rel[i, 0])))
+            bearing = float(wrap_pi(math.atan2(rel[i, 1], rel[i, 0])))
             vel = None
             if obstacle_velocities_m_s is not None:
                 vel = np.array(obstacle_velocities_m_s[i], dtype=float)

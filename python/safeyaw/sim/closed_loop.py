@@ -106,7 +106,13 @@ from safeyaw.reference.controller import (
 )
 from safeyaw.sim.camera import Detection, disc_in_fov, disc_in_range
 from safeyaw.sim.obstacles import ObstacleSet
-from safeyaw.sim.plant import compiled_constants, list_stepper, make_state, quat_from_yaw
+from safeyaw.sim.plant import (
+    compiled_constants,
+    list_stepper,
+    make_state,
+    quat_from_yaw,
+    yaw_from_quat,
+)
 from safeyaw.sim.scenario import Scenario, min_distance_no_avoidance
 
 if TYPE_CHECKING:
@@ -568,7 +574,7 @@ class _Sensing:
             vel = None if self.velocity_at_capture is None else self.velocity_at_capture[i]
             truth = cast("NDArray[np.float64]", self.truth_at_capture)  # set: a frame exists
             dets = self.camera.detect(
-                tk, s[0:3], _yaw(s), truth[i], self.radius, self.noise_rng, vel
+                tk, s[0:3], yaw_from_quat(s[6:10]), truth[i], self.radius, self.noise_rng, vel
             )
             if dets:
                 self.pending.append((k + self.latency_ticks, dets))
@@ -772,11 +778,6 @@ def run_flight(
 
 
 # ------------------------------------------------------------------ metrics
-
-
-def _yaw(s: Sequence[float]) -> float:
-    w, x, y, z = s[6:10]
-    return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _yaw_array(q: np.ndarray) -> np.ndarray:
