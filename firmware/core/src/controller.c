@@ -501,6 +501,7 @@ static SY_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
     e = sy_ctrl_wrap(work->psi_d - state->psi_cmd_rad);
     e_abs = fabsf(e);
     stop = sqrtf(0.25f * a * a * dt * dt + 2.0f * a * e_abs) - 0.5f * a * dt;
+    stop = stop > 0.0f ? stop : 0.0f; /* (A dt / 2)^2 may underflow: never below 0 */
     goal = p->yaw_rate_max_rad_s;
     goal = stop < goal ? stop : goal;
     goal = e_abs / dt < goal ? e_abs / dt : goal;

@@ -589,7 +589,7 @@ def shape_yaw(
     # Braking at accel_max in steps of dt covers v dt (1 + 2 + ... ) = v^2 / (2 a) + v dt / 2:
     # the largest speed that still stops within |err| solves that for v.
     half = 0.5 * accel_max * dt
-    stop = math.sqrt(half * half + 2.0 * accel_max * abs(err)) - half
+    stop = max(0.0, math.sqrt(half * half + 2.0 * accel_max * abs(err)) - half)
     goal = math.copysign(min(rate_max, stop, abs(err) / dt), err)
     new_rate = rate + min(max(goal - rate, -accel_max * dt), accel_max * dt)
     return wrap_pi(psi_cmd + new_rate * dt), new_rate

@@ -59,7 +59,7 @@
  *     yaw_accel_max_rad_s2, dt = min(t_s - t_prev_s, SY_YAW_SHAPING_DT_MAX_S)
  *     (no motion on the first step or when time did not advance):
  *       e = wrap(psi_d - psi_cmd) in (-pi, pi],
- *       w_stop = sqrt((A dt / 2)^2 + 2 A |e|) - A dt / 2 (the speed from which
+ *       w_stop = max(0, sqrt((A dt / 2)^2 + 2 A |e|) - A dt / 2) (the speed from which
  *                braking at A in steps of dt stops at the target),
  *       w_goal = sign(e) min(W, w_stop, |e| / dt),
  *       rate  += clamp(w_goal - rate, -A dt, A dt),  psi_cmd += rate dt.
