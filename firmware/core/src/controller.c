@@ -378,8 +378,6 @@ static SY_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
         sy_atan2_fast(2.0f * (qw * qz + qx * qy), qw * qw + qx * qx - qy * qy - qz * qz);
     const float dt =
         state->t_prev_s >= 0.0f && in->t_s > state->t_prev_s ? in->t_s - state->t_prev_s : 0.0f;
-    /* the seen disc and the obstacles move apart at most at v_o + |v_xy| */
-    const float decay = sy_exp_fast(-dt * (v_o + sqrtf(vx * vx + vy * vy)) * inv_rho);
     /* alpha_obs (pi / beta_obs) ln((1 + sqrt(1 + 4 beta rho^2)) / 2) / (2 sigma) */
     const float root = sqrtf(1.0f + 4.0f * pp->beta_obs * rho * rho);
     const float scale = pp->alpha_obs * (SY_PI / pp->beta_obs) *
@@ -389,6 +387,14 @@ static SY_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
     float nan = 0.0f;
     int bad = 0;
 
+    /* the sensor, before its range divides (the perception stage checks it again) */
+    const sy_status_t sensor_ok = sy_sensor_check(&pp->sensor);
+    if (sensor_ok != SY_OK) {
+        work->status = sensor_ok;
+        return 1;
+    }
+    /* the seen disc and the obstacles move apart at most at v_o + |v_xy| */
+    const float decay = sy_exp_fast(-dt * (v_o + sqrtf(vx * vx + vy * vy)) * inv_rho);
     /* the state's confidences (only this method reads them) */
     for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
         nan += state->explore_clear[j] - state->explore_clear[j];
