@@ -88,7 +88,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING, Any, TypedDict, cast
+from typing import TYPE_CHECKING, Any, NamedTuple, TypedDict, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -312,9 +312,19 @@ def controller_params(
 
 # ------------------------------------------------------------------ controller steppers
 
-#: One controller step's outputs: motor forces [N], mu [m/s^2], psi_d [rad], QP status,
-#: controller status, tracks seen, ``ControllerFlag`` bits.
-_StepOutput = tuple[list[float], list[float], float, int, int, int, int]
+
+class _StepOutput(NamedTuple):
+    """One controller step's outputs, as the flight loop reads them."""
+
+    motor_force_n: list[float]  # the four motor forces [N]
+    mu_m_s2: list[float]  # the filtered virtual acceleration [m/s^2]
+    psi_d_rad: float  # the yaw method's reference [rad]
+    qp_status: int  # sy_status_t of the QP
+    status: int  # sy_status_t of the step
+    n_tracks: int  # obstacles the step used
+    flags: int  # ControllerFlag bits
+
+
 #: Tick times [s] (float64, typed as numpy infers ``arange(n) * dt``).
 _Times = NDArray[np.floating[Any]]
 
@@ -357,7 +367,7 @@ class _CoreStepper:
         status = lib.sy_controller_step(self._c_params, self._state, self._work, inp, out)
         if status < 0:
             raise SafeyawError(status, "closed_loop", f"sy_controller_step at t = {t:.3f} s")
-        return (
+        return _StepOutput(
             list(out.motor_force_n),
             list(out.mu_m_s2),
             out.psi_d_rad,
@@ -422,7 +432,7 @@ class _ReferenceStepper:
         sp = Setpoint(r_d_m=rd, v_d_m_s=vd, a_d_m_s2=ad)
         out = self._step(vehicle, sp, obs, t, self._state, self._params)
         self._state = out.state
-        return (
+        return _StepOutput(
             out.motor_force_n.tolist(),
             out.mu_m_s2.tolist(),
             out.psi_d_rad,
