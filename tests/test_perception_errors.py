@@ -144,30 +144,3 @@ def test_safeyaw_error_survives_pickling():
 
     err = pickle.loads(pickle.dumps(SafeyawError(-4, "desired_yaw", "kappa")))
     assert isinstance(err, SafeyawError) and err.status == -4 and "kappa" in str(err)
-
-
-def test_sensor_check_is_the_perceptions_rule():
-    """sy_sensor_check (C) accepts the default sensor and refuses each bad field with the
-    status the perception entry points give (here: sy_quality on the same sensor)."""
-    from safeyaw.core._ffi import ffi, lib
-
-    good = lib.sy_sensor_default()
-    assert lib.sy_sensor_check(ffi.new("sy_sensor_t *", good)) == lib.SY_OK
-    assert lib.sy_sensor_check(ffi.NULL) == lib.SY_ERR_NULL
-    bad = [
-        ("range_m", -0.0),
-        ("range_m", 0.0),
-        ("range_m", math.inf),
-        ("half_fov_rad", math.nan),
-        ("half_fov_rad", math.pi),
-        ("kappa_rad", 4.0),
-        ("quality", 7),
-    ]
-    q = ffi.new("float[1]")
-    d = ffi.new("float[1]", [0.1])
-    for field, value in bad:
-        s = ffi.new("sy_sensor_t *", good)
-        setattr(s, field, value)
-        status = lib.sy_sensor_check(s)
-        assert status < 0, (field, value)
-        assert status == lib.sy_quality(s, d, 1, q), (field, value)

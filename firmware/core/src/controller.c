@@ -387,14 +387,12 @@ static SY_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
     float nan = 0.0f;
     int bad = 0;
 
-    /* the sensor, before its range divides (the perception stage checks it again) */
-    const sy_status_t sensor_ok = sy_sensor_check(&pp->sensor);
-    if (sensor_ok != SY_OK) {
-        work->status = sensor_ok;
-        return 1;
-    }
-    /* the seen disc and the obstacles move apart at most at v_o + |v_xy| */
-    const float decay = sy_exp_fast(-dt * (v_o + sqrtf(vx * vx + vy * vy)) * inv_rho);
+    /* the seen disc and the obstacles move apart at most at v_o + |v_xy|; the exponent is
+     * <= 0 for any valid sensor, and kept so (sy_exp_fast's domain) for one the
+     * perception stage will refuse (a range <= 0 makes inv_rho negative or infinite) */
+    float decay_x = -dt * (v_o + sqrtf(vx * vx + vy * vy)) * inv_rho;
+    decay_x = decay_x < 0.0f ? decay_x : 0.0f;
+    const float decay = sy_exp_fast(decay_x);
     /* the state's confidences (only this method reads them) */
     for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
         nan += state->explore_clear[j] - state->explore_clear[j];

@@ -59,11 +59,6 @@ static sy_status_t check_sensor(const sy_sensor_t *sensor)
     return SY_OK;
 }
 
-sy_status_t sy_sensor_check(const sy_sensor_t *sensor)
-{
-    return check_sensor(sensor);
-}
-
 static sy_status_t check_pois(const sy_pois_t *pois)
 {
     if (!pois) {

@@ -112,11 +112,6 @@ sy_sensor_t sy_sensor_default(void);
 sy_search_t sy_search_default(void);
 sy_perception_params_t sy_perception_params_default(void);
 
-/* SY_OK if the sensor passes the checks every perception entry point applies:
- * finite; SY_MIN_HALF_FOV_RAD <= half_fov < pi, half_fov <= kappa <= pi,
- * 0 < range <= SY_DISTANCE_MAX_M, a known quality function. Else SY_ERR_NULL,
- * SY_ERR_NONFINITE or SY_ERR_RANGE. */
-sy_status_t sy_sensor_check(const sy_sensor_t *sensor);
 /* Eq. Peak: alpha[i] = alpha_obs exp(-gamma h[i]). The exponent is clamped to
  * SY_RISK_EXP_MAX (status SY_CLAMPED) so alpha stays finite. */
 sy_status_t sy_risk_peak(const float *h, int n, float alpha_obs, float gamma, float *alpha);
