@@ -137,6 +137,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     for (int m = fz_u8(&f) % 25; m > 0; m--) {
         fz_mutate(&f, &params, &state, &in);
     }
+    if (f.n > 0) { /* read last, so the older corpus inputs decode as before */
+        params.cbf_reversal = fz_u8(&f) & 1;
+    }
 
     memset(&out, 0xA5, sizeof out);
     memcpy(&out_before, &out, sizeof out);

@@ -92,6 +92,50 @@ def test_cbf_row_matches_finite_differences(backend, tol):
 
 
 @pytest.mark.parametrize(("backend", "tol"), BACKENDS)
+def test_reversal_row_drops_only_the_receding_credit(backend, tol):
+    """Ours (docs/tracks.md): with ``reversal`` the barrier's rate B' loses the obstacle's
+    receding speed s = max(0, u . v_c) along the line of sight u, and nothing else moves:
+    against the paper's row (itself checked by finite differences above) B' is lower by s,
+    b by 2 zeta omega_n s (the curvature term |w_perp|^2 / |d| keeps its value, since v_c
+    changes only along u), h by the same, and A and B are equal. An approaching obstacle
+    (s = 0) gives the paper's row exactly."""
+    rng = np.random.default_rng(19)
+    receding = approaching = 0
+    for _ in range(400):
+        r, v, rc, vc, ac, mu = (rng.uniform(-2, 2, 3) for _ in range(6))
+        if np.linalg.norm(rc - r) < 0.2:
+            continue
+        paper = CbfParams(
+            radius_m=float(rng.uniform(0, 0.5)),
+            zeta=float(rng.uniform(1, 2)),
+            omega_n_rad_s=float(rng.uniform(0.5, 4)),
+        )
+        ours = CbfParams(paper.radius_m, paper.zeta, paper.omega_n_rad_s, reversal=True)
+        p = backend.cbf_row(r, v, rc, vc, paper, a_c=ac, mu=mu)
+        o = backend.cbf_row(r, v, rc, vc, ours, a_c=ac, mu=mu)
+        u = (rc - r) / np.linalg.norm(rc - r)
+        s = max(float(u @ vc), 0.0)
+        k1 = 2 * paper.zeta * paper.omega_n_rad_s
+        scale = 1.0 + np.linalg.norm(vc - v) ** 2 / 0.2 + k1 * 8 + paper.omega_n_rad_s**2 * 8
+        np.testing.assert_allclose(o.a, p.a, atol=tol)
+        assert o.barrier_m == pytest.approx(p.barrier_m, abs=tol * 8)
+        assert o.barrier_rate_m_s == pytest.approx(p.barrier_rate_m_s - s, abs=tol * 8)
+        assert o.b == pytest.approx(p.b - k1 * s, abs=tol * scale)
+        assert o.h == pytest.approx(p.h - k1 * s, abs=tol * scale)
+        if s == 0.0:
+            assert (o.b, o.barrier_rate_m_s) == (p.b, p.barrier_rate_m_s)
+            approaching += 1
+        else:
+            receding += 1
+    assert receding > 100 and approaching > 100
+
+
+def test_reversal_must_be_a_bool():
+    with pytest.raises(ValueError, match="reversal"):
+        CbfParams(reversal=1)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("backend", "tol"), BACKENDS)
 def test_clf_row_matches_finite_differences(backend, tol):
     rng = np.random.default_rng(11)
     for _ in range(30):

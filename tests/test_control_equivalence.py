@@ -60,6 +60,7 @@ def test_cbf_row(rng):
             radius_m=float(f32(rng.uniform(0, 1))),
             zeta=float(f32(rng.uniform(1, 3))),
             omega_n_rad_s=float(f32(rng.uniform(0.1, 5))),
+            reversal=bool(rng.random() < 0.5),
         )
         use_ac = rng.random() < 0.7
         args = (r, v, rc, vc, params)

@@ -184,9 +184,10 @@ def test_safety_aware_matches_reference():
     """Safety-aware psi_d: C vs reference within 0.5 deg (DESIGN.md: the yaw search lands
     within a fraction of a degree of the true maximiser), compared only where the problem is
     unambiguous: the second-best local maximum of Gamma-bar is at least 5 % below the best.
-    The psi-independent outputs (mu, mu_d, thrust) must agree to 1e-5 in every case."""
+    The psi-independent outputs (mu, mu_d, thrust) must agree to 1e-5 in every case. The
+    paper's CBF (no reversal margin), as the problem below is rebuilt from the paper."""
     rng = np.random.default_rng(7)
-    params = ControllerParams(yaw_method=YawMethod.SAFETY_AWARE)
+    params = ControllerParams(yaw_method=YawMethod.SAFETY_AWARE, cbf_reversal=False)
     pp = params.perception
     compared = 0
     worst_psi = 0.0
@@ -721,7 +722,9 @@ def test_uncertainty_margin_matches_reference_and_widens_the_barrier():
         n = obstacles.count
         var = f32(rng.uniform(0.0, 0.05, n) * (rng.random(n) > 0.3))
         obstacles = replace(obstacles, position_var_m2=var)
-        params = ControllerParams(yaw_method=YawMethod(1 + i % 3), cbf_sigma_k=2.0)
+        params = ControllerParams(
+            yaw_method=YawMethod(1 + i % 3), cbf_sigma_k=2.0, cbf_reversal=bool(i % 2)
+        )
         r = ref.controller_step(vehicle, setpoint, obstacles, 0.5, state, params)
         c = core.controller_step(vehicle, setpoint, obstacles, 0.5, state, params)
         assert c.status == r.status and c.diag.qp_status == r.diag.qp_status, i
@@ -732,23 +735,61 @@ def test_uncertainty_margin_matches_reference_and_widens_the_barrier():
     vehicle, setpoint, obstacles, state = random_case(np.random.default_rng(3), n_max=1)
     while obstacles.count != 1:
         vehicle, setpoint, obstacles, state = random_case(rng, n_max=1)
+    paper = ControllerParams(cbf_reversal=False)
     for var, margin in ((0.0, 0.0), (0.01, 0.2), (0.09, 0.3)):  # 2 sigma: 0, 0.2, 0.6 -> 0.3
         obs = replace(obstacles, position_var_m2=f32([var]))
-        base = ref.controller_step(vehicle, setpoint, obstacles, 0.5, state, ControllerParams())
+        base = ref.controller_step(vehicle, setpoint, obstacles, 0.5, state, paper)
         for backend in (ref, core):
             out = backend.controller_step(
-                vehicle, setpoint, obs, 0.5, state, ControllerParams(cbf_sigma_k=2.0)
+                vehicle, setpoint, obs, 0.5, state, replace(paper, cbf_sigma_k=2.0)
             )
             assert out.diag.min_barrier_m == pytest.approx(
                 base.diag.min_barrier_m - margin, abs=1e-5
             )
 
 
+def test_reversal_margin_is_twice_speed_times_age_and_bounded():
+    """Ours (the default): obstacle k's barrier radius grows by min(2 |v_k| tau_k, 0.3 m),
+    added to the sigma margin before the bound. One obstacle, B = |r_c - r| - R shrinks by
+    exactly that margin against the paper's CBF (min_barrier_m), in C and reference; and
+    with reversal on, 600 random steps (random speeds and ages) agree between them."""
+    rng = np.random.default_rng(20261223)
+    for i in range(600):
+        vehicle, setpoint, obstacles, state = random_case(rng)
+        n = obstacles.count
+        obstacles = replace(obstacles, tau_s=f32(rng.uniform(0.0, 1.0, n) * (rng.random(n) > 0.3)))
+        params = ControllerParams(yaw_method=YawMethod(1 + i % 4), cbf_reversal=True)
+        r = ref.controller_step(vehicle, setpoint, obstacles, 0.5, state, params)
+        c = core.controller_step(vehicle, setpoint, obstacles, 0.5, state, params)
+        assert c.status == r.status and c.diag.qp_status == r.diag.qp_status, i
+        tol = TOL if r.diag.qp_status != Status.QP_INFEASIBLE else TOL_INFEASIBLE
+        for name, e in errors(c, r, vehicle, params).items():
+            assert e <= tol, (i, name, e)
+    vehicle, setpoint, obstacles, state = random_case(rng, n_max=1)
+    while obstacles.count != 1:
+        vehicle, setpoint, obstacles, state = random_case(rng, n_max=1)
+    paper = ControllerParams(cbf_reversal=False)
+    speed_0 = float(np.linalg.norm(obstacles.velocity_mps[0]))
+    for tau, var, k in ((0.0, 0.0, 0.0), (0.05, 0.0, 0.0), (0.05, 0.0025, 2.0), (5.0, 0.0, 0.0)):
+        obs = replace(obstacles, tau_s=f32([tau]), position_var_m2=f32([var]))
+        margin = min(2.0 * speed_0 * tau + k * math.sqrt(var), 0.3)
+        base = ref.controller_step(vehicle, setpoint, obs, 0.5, state, paper)
+        for backend in (ref, core):
+            out = backend.controller_step(
+                vehicle, setpoint, obs, 0.5, state, replace(paper, cbf_reversal=True, cbf_sigma_k=k)
+            )
+            assert out.diag.min_barrier_m == pytest.approx(
+                base.diag.min_barrier_m - margin, abs=1e-5
+            ), (tau, var, k)
+    with pytest.raises(ValueError, match="cbf_reversal"):
+        ControllerParams(cbf_reversal=1)  # type: ignore[arg-type]
+
+
 def test_uncertainty_params_and_inputs_are_checked():
     with pytest.raises(ValueError, match="cbf_sigma_k"):
         ControllerParams(cbf_sigma_k=-1.0)
-    with pytest.raises(ValueError, match="cbf_sigma_max_m"):
-        ControllerParams(cbf_sigma_max_m=20.0)
+    with pytest.raises(ValueError, match="cbf_margin_max_m"):
+        ControllerParams(cbf_margin_max_m=20.0)
     rng = np.random.default_rng(1)
     obstacles = random_case(rng, n_max=3)[2]
     while obstacles.count == 0:

@@ -91,11 +91,12 @@ def test_a_miss_is_not_diagnosed():
 
 
 def test_study_causes_diagnose_exactly_the_studys_failures(capsys):
-    """Eight all-round sine flights (alpha-beta tracks, which collide in some of them):
-    the diagnosed flights are the study's flights that were not collision-free, and the
-    command prints the table."""
+    """Eight all-round sine flights (alpha-beta tracks and the paper's barrier, which
+    collide in some of them): the diagnosed flights are the study's flights that were not
+    collision-free, and the command prints the table."""
     sc = apply_overrides(
-        load_scenario("sine"), ["camera.all_round=true", "tracks.filter=alpha-beta"]
+        load_scenario("sine"),
+        ["camera.all_round=true", "tracks.filter=alpha-beta", "safety.reversal=false"],
     )
     res = study_causes(sc, ["fixed"], 8, seed=0, jobs=1)["fixed"]
     rec = run_study(sc, ["fixed"], 8, seed=0)

@@ -376,6 +376,8 @@ PARAM_ADD(PARAM_INT32, filter, &g_app.ctl.user.safety_filter)
 PARAM_ADD(PARAM_FLOAT, zeta, &g_app.ctl.user.cbf_zeta)
 /** @brief omega_n of eq. CBF [rad/s] */
 PARAM_ADD(PARAM_FLOAT, omegaN, &g_app.ctl.user.cbf_omega_n_rad_s)
+/** @brief ours: 1 barriers assume an obstacle may reverse unseen, 0 the paper's CBF */
+PARAM_ADD(PARAM_INT32, reversal, &g_app.ctl.user.cbf_reversal)
 /** @brief R_k = safetyFactor (radius_k + uavRadius) */
 PARAM_ADD(PARAM_FLOAT, safetyFactor, &g_app.ctl.user.safety_factor)
 /** @brief radius of the sphere enclosing the UAV [m] */

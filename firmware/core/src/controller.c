@@ -74,9 +74,10 @@ sy_controller_params_t sy_controller_params_default(void)
     p.cbf_zeta = cbf.zeta;                         /* [-] safety.h: critically damped */
     p.cbf_omega_n_rad_s = cbf.omega_n_rad_s;       /* [rad/s] safety.h, chosen there */
     p.safety_factor = 1.5f;                        /* [-] paper Sec. IV */
-    p.uav_radius_m = 0.0685f; /* [m] arm 0.046 + 45 mm prop / 2, as sim/crazyflie.py */
-    p.cbf_sigma_k = 0.0f;     /* [-] off: the paper's CBF */
-    p.cbf_sigma_max_m = 0.3f; /* [m] about R of the study's obstacles (1.5 (0.1 + 0.0685)) */
+    p.uav_radius_m = 0.0685f;  /* [m] arm 0.046 + 45 mm prop / 2, as sim/crazyflie.py */
+    p.cbf_sigma_k = 0.0f;      /* [-] off: the paper's CBF */
+    p.cbf_reversal = 1;        /* ours: on (controller.h; docs/tracks.md) */
+    p.cbf_margin_max_m = 0.3f; /* [m] about R of the study's obstacles (1.5 (0.1 + 0.0685)) */
     for (i = 0; i < 3; i++) {
         p.mu_min_m_s2[i] = -3.0f; /* [m/s^2] chosen here (controller.h) */
         p.mu_max_m_s2[i] = 3.0f;  /* [m/s^2] chosen here */
@@ -139,6 +140,7 @@ static sy_status_t sy_ctrl_check_stage_params(const sy_controller_params_t *p)
     cbf.radius_m = 0.0f; /* R_k >= 0 and finite by the bounds of its factors */
     cbf.zeta = p->cbf_zeta;
     cbf.omega_n_rad_s = p->cbf_omega_n_rad_s;
+    cbf.reversal = p->cbf_reversal; /* 0 or 1, checked with the barrier's params */
     s = sy_cbf_params_check(&cbf);
     if (s == SY_OK) {
         s = sy_ctl_position_params_check(&p->position);
@@ -163,7 +165,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t
     int i;
 
     if (!(sy_nan_unless_finite(p->safety_factor) + sy_nan_unless_finite(p->uav_radius_m) +
-              sy_nan_unless_finite(p->cbf_sigma_k) + sy_nan_unless_finite(p->cbf_sigma_max_m) +
+              sy_nan_unless_finite(p->cbf_sigma_k) + sy_nan_unless_finite(p->cbf_margin_max_m) +
               sy_nan_unless_finite(p->fixed_yaw_rad) +
               sy_nan_unless_finite(p->look_ahead_min_speed_m_s) +
               sy_nan_unless_finite(p->yaw_rate_max_rad_s) +
@@ -182,7 +184,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t
     if (!(p->safety_factor >= 1.0f && p->safety_factor <= 100.0f) ||
         !(p->uav_radius_m >= 0.0f && p->uav_radius_m <= 10.0f) ||
         !(p->cbf_sigma_k >= 0.0f && p->cbf_sigma_k <= 10.0f) ||
-        !(p->cbf_sigma_max_m >= 0.0f && p->cbf_sigma_max_m <= 10.0f) ||
+        !(p->cbf_margin_max_m >= 0.0f && p->cbf_margin_max_m <= 10.0f) ||
         !(fabsf(p->fixed_yaw_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f) ||
         !(p->yaw_rate_max_rad_s > 0.0f && p->yaw_rate_max_rad_s <= 100.0f) ||
@@ -297,6 +299,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
 
     cbf.zeta = p->cbf_zeta;
     cbf.omega_n_rad_s = p->cbf_omega_n_rad_s;
+    cbf.reversal = p->cbf_reversal; /* 0 or 1, checked with the barrier's params */
     pin->count = set->count;
     pin->explore = p->yaw_method == SY_YAW_SAFETY_EXPLORE;
     qp->n_cbf = set->count;
@@ -312,10 +315,19 @@ static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
             return s;
         }
         cbf.radius_m = p->safety_factor * (set->radius_m[k] + p->uav_radius_m);
-        if (p->cbf_sigma_k > 0.0f && set->position_var_m2[k] > 0.0f) {
-            /* ours: the track's uncertainty widens its barrier, bounded */
-            const float margin = p->cbf_sigma_k * sqrtf(set->position_var_m2[k]);
-            cbf.radius_m += margin < p->cbf_sigma_max_m ? margin : p->cbf_sigma_max_m;
+        if (p->cbf_sigma_k > 0.0f || p->cbf_reversal) {
+            /* ours: the track's uncertainty widens its barrier, bounded; a
+             * non-finite margin (overflow from huge finite inputs) takes the bound */
+            float margin = 0.0f;
+            if (p->cbf_sigma_k > 0.0f && set->position_var_m2[k] > 0.0f) {
+                margin = p->cbf_sigma_k * sqrtf(set->position_var_m2[k]);
+            }
+            if (p->cbf_reversal) {
+                const float *vk = set->velocity_mps[k];
+                margin +=
+                    2.0f * set->tau_s[k] * sqrtf(vk[0] * vk[0] + vk[1] * vk[1] + vk[2] * vk[2]);
+            }
+            cbf.radius_m += margin < p->cbf_margin_max_m ? margin : p->cbf_margin_max_m;
         }
         s = sy_cbf_row_core(&cbf, r, v, set->position_m[k], set->velocity_mps[k],
                             set->accel_mps2[k], &work->rows[k]);

@@ -15,6 +15,7 @@ sy_cbf_params_t sy_cbf_params_default(void)
     p.radius_m = 0.15f;     /* [m] paper Sec. IV: 0.10 m obstacle x safety factor 1.5 */
     p.zeta = 1.0f;          /* [-] critically damped barrier dynamics (chosen here) */
     p.omega_n_rad_s = 2.0f; /* [rad/s] chosen here */
+    p.reversal = 0;         /* the paper's barrier rate */
     return p;
 }
 

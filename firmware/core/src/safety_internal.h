@@ -16,7 +16,8 @@
 #include "safeyaw/safety.h"
 #include "safeyaw/vec3.h"
 
-/* SY_ERR_NONFINITE or SY_ERR_RANGE (R < 0, zeta < 1, omega_n <= 0), else SY_OK.
+/* SY_ERR_NONFINITE or SY_ERR_RANGE (R < 0, zeta < 1, omega_n <= 0, reversal
+ * not 0 or 1), else SY_OK.
  * The small checks are inlined: the step runs each once, where a call costs
  * a good part of the check. */
 SY_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
@@ -26,7 +27,8 @@ SY_INLINE sy_status_t sy_cbf_params_check(const sy_cbf_params_t *params)
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
-    if (!(params->radius_m >= 0.0f) || !(params->zeta >= 1.0f) || !(params->omega_n_rad_s > 0.0f)) {
+    if (!(params->radius_m >= 0.0f) || !(params->zeta >= 1.0f) || !(params->omega_n_rad_s > 0.0f) ||
+        (params->reversal != 0 && params->reversal != 1)) {
         return SY_ERR_RANGE;
     }
     return SY_OK;
@@ -43,7 +45,8 @@ SY_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float
     sy_status_t status = SY_OK;
     const sy_v3_t ac = sy_v3_load(ac_m_s2);
     const sy_v3_t d = sy_v3_sub(sy_v3_load(rc_m), sy_v3_load(r_m));
-    const sy_v3_t w = sy_v3_sub(sy_v3_load(vc_m_s), sy_v3_load(v_m_s));
+    const sy_v3_t vc = sy_v3_load(vc_m_s);
+    const sy_v3_t w = sy_v3_sub(vc, sy_v3_load(v_m_s));
     sy_v3_t u, w_perp;
     float n, curvature, barrier, rate, b, k1, k0;
 
@@ -59,6 +62,12 @@ SY_INLINE sy_status_t sy_cbf_row_core(const sy_cbf_params_t *params, const float
         rate = sy_v3_dot(u, w);
         curvature = 0.0f;
         status = SY_CLAMPED;
+    }
+    if (params->reversal) {
+        /* ours: drop the obstacle's receding radial speed u . v_c > 0 from B'
+         * (v_c moved along u only, so the curvature term keeps its value) */
+        const float away = sy_v3_dot(u, vc);
+        rate -= away > 0.0f ? away : 0.0f;
     }
     barrier = n - params->radius_m;
     k1 = 2.0f * params->zeta * params->omega_n_rad_s;

@@ -122,6 +122,7 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("filter", "INT32", _U + "safety_filter"),
             ("zeta", "FLOAT", _U + "cbf_zeta"),
             ("omegaN", "FLOAT", _U + "cbf_omega_n_rad_s"),
+            ("reversal", "INT32", _U + "cbf_reversal"),
             ("safetyFactor", "FLOAT", _U + "safety_factor"),
             ("uavRadius", "FLOAT", _U + "uav_radius_m"),
             ("hX", "FLOAT", _U + "h_diag[0]"),

@@ -72,7 +72,8 @@ def controller_params_to_c(params: ControllerParams) -> Any:  # a cffi struct po
     c.safety_factor = params.safety_factor
     c.uav_radius_m = params.uav_radius_m
     c.cbf_sigma_k = params.cbf_sigma_k
-    c.cbf_sigma_max_m = params.cbf_sigma_max_m
+    c.cbf_reversal = 1 if params.cbf_reversal else 0
+    c.cbf_margin_max_m = params.cbf_margin_max_m
     for i in range(3):
         c.mu_min_m_s2[i] = float(params.mu_min_m_s2[i])
         c.mu_max_m_s2[i] = float(params.mu_max_m_s2[i])

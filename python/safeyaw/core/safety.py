@@ -21,6 +21,7 @@ def cbf_params_to_c(params: CbfParams) -> Any:  # a cffi struct pointer
     c.radius_m = params.radius_m
     c.zeta = params.zeta
     c.omega_n_rad_s = params.omega_n_rad_s
+    c.reversal = 1 if params.reversal else 0
     return c
 
 

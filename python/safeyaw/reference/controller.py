@@ -195,11 +195,17 @@ class ControllerParams:
     uav_radius_m : float, m
         Radius of the sphere enclosing the UAV, in [0, 10]. Default 0.0685 (sim).
     cbf_sigma_k : float
-        Ours, not the paper's: obstacle k's barrier radius grows by min(k sigma_k,
-        cbf_sigma_max_m), sigma_k = sqrt(position_var_m2[k]) the std of its predicted centre
-        (the tracks' covariance grown over tau_k), in [0, 10]. Default 0: off (the paper).
-    cbf_sigma_max_m : float, m
-        Bound of that margin, in [0, 10]. Default 0.3 (about R of the study's obstacles).
+        Ours, not the paper's: obstacle k's barrier radius grows by k sigma_k, sigma_k =
+        sqrt(position_var_m2[k]) the std of its predicted centre (the tracks' covariance
+        grown over tau_k), in [0, 10]. Default 0: off (the paper).
+    cbf_reversal : bool
+        Ours, not the paper's (False: the paper's CBF). Default True: each obstacle may
+        reverse unseen (a bounce, a turn), so its barrier radius grows by 2 |v_k| tau_k
+        (where the obstacle can be against where the track predicts it) and the barrier's
+        rate takes no credit for it moving away (:class:`CbfParams` ``reversal``).
+    cbf_margin_max_m : float, m
+        Bound of the sum of those two margins, in [0, 10]. Default 0.3 (about R of the
+        study's obstacles).
     mu_min_m_s2, mu_max_m_s2 : (3,) array_like, m/s^2
         QP box, mu_min <= mu_max, |.| <= 1e6. Default [-3, -3, -3] / [3, 3, 2]: at the
         corner m |mu - g| is 76 % of 4 x 0.12 N, leaving attitude headroom (controller.h).
@@ -244,7 +250,8 @@ class ControllerParams:
     safety_factor: float = 1.5
     uav_radius_m: float = 0.0685
     cbf_sigma_k: float = 0.0
-    cbf_sigma_max_m: float = 0.3
+    cbf_reversal: bool = True
+    cbf_margin_max_m: float = 0.3
     mu_min_m_s2: np.ndarray = field(default_factory=lambda: _box(-3.0))
     mu_max_m_s2: np.ndarray = field(default_factory=lambda: np.array([3.0, 3.0, 2.0]))
     h_diag: np.ndarray = field(default_factory=lambda: _box(1.0))
@@ -273,8 +280,8 @@ class ControllerParams:
         set_(self, "safety_factor", _in("safety_factor", self.safety_factor, 1.0, 100.0))
         set_(self, "uav_radius_m", _in("uav_radius_m", self.uav_radius_m, 0.0, 10.0, " m"))
         set_(self, "cbf_sigma_k", _in("cbf_sigma_k", self.cbf_sigma_k, 0.0, 10.0))
-        set_(self, "cbf_sigma_max_m",
-             _in("cbf_sigma_max_m", self.cbf_sigma_max_m, 0.0, 10.0, " m"))  # fmt: skip
+        set_(self, "cbf_margin_max_m",
+             _in("cbf_margin_max_m", self.cbf_margin_max_m, 0.0, 10.0, " m"))  # fmt: skip
         lo = _vector("mu_min_m_s2", self.mu_min_m_s2)
         hi = _vector("mu_max_m_s2", self.mu_max_m_s2)
         if np.any(np.abs(lo) > MAX_ABS) or np.any(np.abs(hi) > MAX_ABS):
@@ -309,6 +316,8 @@ class ControllerParams:
         if not 0.0 < speed <= 1e3:
             raise ValueError(f"look_ahead_min_speed_m_s must be in (0, 1e3] m/s, got {speed!r}")
         set_(self, "look_ahead_min_speed_m_s", speed)
+        if not isinstance(self.cbf_reversal, bool):
+            raise ValueError(f"cbf_reversal must be a bool, got {self.cbf_reversal!r}")
         if not isinstance(self.yaw_shaping, bool):
             raise ValueError(f"yaw_shaping must be a bool, got {self.yaw_shaping!r}")
         for name, top, unit in (
@@ -679,12 +688,18 @@ def controller_step(
     theta = np.zeros(n)
     for k in range(n):
         radius = params.safety_factor * (obs.radius_m[k] + params.uav_radius_m)
+        # ours: the uncertain centre widens the barrier, bounded (docs/tracks.md)
+        margin = 0.0
         if params.cbf_sigma_k > 0.0 and position_var_m2[k] > 0.0:
-            # ours: the uncertain centre widens the barrier, bounded (docs/tracks.md)
-            sigma = math.sqrt(position_var_m2[k])
-            radius += min(params.cbf_sigma_k * sigma, params.cbf_sigma_max_m)
+            margin += params.cbf_sigma_k * math.sqrt(position_var_m2[k])
+        if params.cbf_reversal:
+            margin += 2.0 * float(np.linalg.norm(obs.velocity_mps[k])) * obs.tau_s[k]
+        radius += min(margin, params.cbf_margin_max_m)
         cbf = CbfParams(
-            radius_m=radius, zeta=params.cbf_zeta, omega_n_rad_s=params.cbf_omega_n_rad_s
+            radius_m=radius,
+            zeta=params.cbf_zeta,
+            omega_n_rad_s=params.cbf_omega_n_rad_s,
+            reversal=params.cbf_reversal,
         )
         row = cbf_row(
             r,

@@ -50,11 +50,17 @@ class CbfParams:
         Damping of the barrier dynamics, >= 1. Default 1.
     omega_n_rad_s : float, rad/s
         Natural frequency, > 0. Default 2 (chosen).
+    reversal : bool
+        Ours, not the paper's (default False: the paper's barrier). True: the barrier
+        takes no credit for the obstacle moving away, which it may stop doing unseen (a
+        bounce, a turn): the obstacle velocity's receding part along the line of sight is
+        dropped before the row is built (docs/tracks.md).
     """
 
     radius_m: float = 0.15
     zeta: float = 1.0
     omega_n_rad_s: float = 2.0
+    reversal: bool = False
 
     def __post_init__(self) -> None:
         radius = _finite("radius_m", self.radius_m)
@@ -69,6 +75,8 @@ class CbfParams:
         object.__setattr__(self, "radius_m", radius)
         object.__setattr__(self, "zeta", zeta)
         object.__setattr__(self, "omega_n_rad_s", omega)
+        if not isinstance(self.reversal, bool):
+            raise ValueError(f"reversal must be a bool, got {self.reversal!r}")
 
 
 @dataclass(frozen=True)
@@ -163,17 +171,20 @@ def cbf_row(
     """
     params = CbfParams() if params is None else params
     d = _vector("r_c", r_c) - _vector("r", r)
-    w = _vector("v_c", v_c) - _vector("v", v)
+    v_c = _vector("v_c", v_c)
     a_c = np.zeros(3) if a_c is None else _vector("a_c", a_c)
     n = float(np.linalg.norm(d))
     status = Status.OK
     if n >= CBF_MIN_DIST_M:
         u = d / n
-        curvature = (w @ w - (u @ w) ** 2) / n
     else:
         u = np.array([0.0, 0.0, -1.0])
-        curvature = 0.0
         status = Status.CLAMPED
+    if params.reversal:
+        # ours: the obstacle as if it stopped moving away along the line of sight
+        v_c = v_c - max(float(u @ v_c), 0.0) * u
+    w = v_c - _vector("v", v)
+    curvature = (w @ w - (u @ w) ** 2) / n if status == Status.OK else 0.0
     barrier = n - params.radius_m
     rate = float(u @ w)
     k1 = 2.0 * params.zeta * params.omega_n_rad_s

@@ -600,19 +600,28 @@ class SafetyConfig(_Section):
         min(k sigma_k(tau), uncertainty_max_m), sigma_k the std of its predicted centre
         (the controller's ``cbf_sigma_k``), in [0, 10]. k = 2: the barrier keeps out the
         centre's 2-sigma disc (95 % of a Gaussian along the line of sight).
+    reversal : bool
+        Ours, not the paper's (false: the paper's CBF). Default true: each obstacle may
+        reverse unseen between detections (the study's obstacles bounce off walls, people
+        turn back), so its barrier radius grows by 2 |v_k| tau_k, the farthest a track at
+        its speed can be from its constant-velocity prediction after a reversal, and the
+        barrier takes no credit for an obstacle moving away (the controller's
+        ``cbf_reversal``; docs/tracks.md).
     uncertainty_max_m : float, m
-        Bound of that margin, in [0, 10]. 0.3 m: about the barrier radius R of the study's
-        obstacles, so an old track's barrier at most doubles.
+        Bound of the sum of the two margins, in [0, 10]. 0.3 m: about the barrier radius R
+        of the study's obstacles, so an old track's barrier at most doubles.
     """
 
     safety_factor: float = 1.5
     uncertainty_k: float = 0.0
+    reversal: bool = True
     uncertainty_max_m: float = 0.3
 
     _SECTION: ClassVar[str] = "safety"
     _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "safety_factor": ("num", 1.0, 10.0),
         "uncertainty_k": ("num", 0.0, 10.0),
+        "reversal": ("bool",),
         "uncertainty_max_m": ("num", 0.0, 10.0),
     }
 

@@ -139,18 +139,21 @@ typedef struct {
     float safety_factor;               /* R_k = safety_factor (radius_k + uav_radius_m), [1,
                                           100] [-] */
     float uav_radius_m;                /* radius of the sphere enclosing the UAV, [0, 10] [m] */
-    float cbf_sigma_k;                 /* ours, not the paper's (0: off): the CBF radius grows by
-                                          min(k sigma_k, cbf_sigma_max_m), sigma_k the std of
-                                          obstacle k's predicted centre
-                                          (sqrt(position_var_m2)), [0, 10] [-] */
-    float cbf_sigma_max_m;             /* bound of that margin, [0, 10] [m] */
-    float mu_min_m_s2[3];              /* QP box lower bound, <= mu_max, |.| <= SY_QP_MAX_ABS
-                                          [m/s^2] */
-    float mu_max_m_s2[3];              /* QP box upper bound [m/s^2] */
-    float h_diag[3];                   /* H_qp diagonal (qp.h ranges) [1/(m/s^2)^2] */
-    float xi;                          /* CLF slack weight (qp.h range) [1/(V/s)^2] */
-    sy_qp_settings_t qp;               /* iteration bound */
-    int safety_filter;                 /* 1: CLF-CBF-QP on, 0: off (mu = clipped mu_d) */
+    float cbf_sigma_k;      /* ours, not the paper's (0: off): obstacle k's CBF radius grows
+                               by k sigma_k, sigma_k the std of its predicted centre
+                               (sqrt(position_var_m2)), [0, 10] [-] */
+    int cbf_reversal;       /* ours, not the paper's (0: off, the paper's CBF; 1: on): each
+                               obstacle may reverse unseen, so its radius grows by
+                               2 |v_k| tau_k and B' takes no credit for it moving away
+                               (sy_cbf_params_t.reversal; docs/tracks.md) */
+    float cbf_margin_max_m; /* bound of the sum of those two margins, [0, 10] [m] */
+    float mu_min_m_s2[3];   /* QP box lower bound, <= mu_max, |.| <= SY_QP_MAX_ABS
+                               [m/s^2] */
+    float mu_max_m_s2[3];   /* QP box upper bound [m/s^2] */
+    float h_diag[3];        /* H_qp diagonal (qp.h ranges) [1/(m/s^2)^2] */
+    float xi;               /* CLF slack weight (qp.h range) [1/(V/s)^2] */
+    sy_qp_settings_t qp;    /* iteration bound */
+    int safety_filter;      /* 1: CLF-CBF-QP on, 0: off (mu = clipped mu_d) */
     sy_perception_params_t perception; /* used by SY_YAW_SAFETY_AWARE */
     int yaw_method;                    /* sy_yaw_method_t */
     float fixed_yaw_rad;               /* SY_YAW_FIXED without a setpoint yaw, |.| <=

@@ -44,6 +44,9 @@ typedef struct {
     float zeta;          /* zeta: damping of the barrier dynamics, >= 1 [-] */
     float omega_n_rad_s; /* omega_n: natural frequency of the barrier dynamics, >
                             0 [rad/s] */
+    int reversal;        /* ours, not the paper's: 1: B' takes no credit for an obstacle
+                            moving away (it may reverse unseen: docs/tracks.md); 0: the
+                            paper's B' = u . (v_c - v) */
 } sy_cbf_params_t;
 
 typedef struct {
