@@ -27,13 +27,13 @@ _Static_assert(SY_TRIG_TABLE_SIZE % SY_EXPLORE_BEARINGS == 0,
 
 /* (x - x) summed over a 3-vector: 0 if every entry is finite, else NaN. Sums
  * of these replace a test and a branch per value in the input checks. */
-SY_INLINE float sy_ctrl_nan3(const float *x)
+SY_INLINE float sy_step_nan3(const float *x)
 {
     return (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]);
 }
 
 /* Severity order of the degraded statuses: the more severe one wins. */
-SY_INLINE int sy_ctrl_rank(sy_status_t s)
+SY_INLINE int sy_step_rank(sy_status_t s)
 {
     switch (s) {
     case SY_OK: return 0;
@@ -43,13 +43,13 @@ SY_INLINE int sy_ctrl_rank(sy_status_t s)
     }
 }
 
-SY_INLINE sy_status_t sy_ctrl_worse(sy_status_t a, sy_status_t b)
+SY_INLINE sy_status_t sy_step_worse(sy_status_t a, sy_status_t b)
 {
-    return sy_ctrl_rank(b) > sy_ctrl_rank(a) ? b : a;
+    return sy_step_rank(b) > sy_step_rank(a) ? b : a;
 }
 
 /* Wrap an angle with |angle| <= SY_MAX_ABS_ANGLE_RAD into (-pi, pi]. */
-static float sy_ctrl_wrap(float angle)
+static float sy_step_wrap(float angle)
 {
     float w = sy_wrap_pi(angle);
     if (w <= -SY_PI) {
@@ -116,7 +116,7 @@ sy_status_t sy_controller_state_init(sy_controller_state_t *state, float psi0_ra
     state->mu_prev_m_s2[0] = 0.0f;
     state->mu_prev_m_s2[1] = 0.0f;
     state->mu_prev_m_s2[2] = 0.0f;
-    state->psi_prev_rad = sy_ctrl_wrap(psi0_rad);
+    state->psi_prev_rad = sy_step_wrap(psi0_rad);
     state->psi_cmd_rad = state->psi_prev_rad;
     state->yaw_rate_rad_s = 0.0f;
     for (int j = 0; j < SY_EXPLORE_BEARINGS; j++) {
@@ -132,7 +132,7 @@ sy_status_t sy_controller_state_init(sy_controller_state_t *state, float psi0_ra
 /* The parameter checks of every stage, once per step, so that the stages run
  * their unchecked cores (safety_internal.h, control_internal.h). The first
  * error in stage order wins. */
-static sy_status_t sy_ctrl_check_stage_params(const sy_controller_params_t *p)
+static sy_status_t sy_step_check_stage_params(const sy_controller_params_t *p)
 {
     sy_cbf_params_t cbf;
     sy_status_t s;
@@ -160,7 +160,7 @@ static sy_status_t sy_ctrl_check_stage_params(const sy_controller_params_t *p)
     return s;
 }
 
-static SY_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t *p)
+static SY_NOINLINE sy_status_t sy_step_check_params(const sy_controller_params_t *p)
 {
     int i;
 
@@ -171,8 +171,8 @@ static SY_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t
               sy_nan_unless_finite(p->yaw_rate_max_rad_s) +
               sy_nan_unless_finite(p->yaw_accel_max_rad_s2) +
               sy_nan_unless_finite(p->explore_speed_m_s) +
-              sy_nan_unless_finite(p->explore_radius_m) + sy_ctrl_nan3(p->mu_min_m_s2) +
-              sy_ctrl_nan3(p->mu_max_m_s2) ==
+              sy_nan_unless_finite(p->explore_radius_m) + sy_step_nan3(p->mu_min_m_s2) +
+              sy_step_nan3(p->mu_max_m_s2) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
     }
@@ -202,15 +202,15 @@ static SY_NOINLINE sy_status_t sy_ctrl_check_params(const sy_controller_params_t
             return SY_ERR_RANGE;
         }
     }
-    return sy_ctrl_check_stage_params(p);
+    return sy_step_check_stage_params(p);
 }
 
-static SY_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_state_t *state,
+static SY_NOINLINE sy_status_t sy_step_check_inputs(const sy_controller_state_t *state,
                                                     const sy_controller_input_t *in)
 {
     const sy_obstacle_set_t *set = &in->obstacles;
 
-    if (!(sy_ctrl_nan3(state->mu_prev_m_s2) + (state->psi_prev_rad - state->psi_prev_rad) +
+    if (!(sy_step_nan3(state->mu_prev_m_s2) + (state->psi_prev_rad - state->psi_prev_rad) +
               (state->psi_cmd_rad - state->psi_cmd_rad) +
               (state->yaw_rate_rad_s - state->yaw_rate_rad_s) +
               (state->t_prev_s - state->t_prev_s) ==
@@ -225,9 +225,9 @@ static SY_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_state_t 
         !(fabsf(state->mu_prev_m_s2[2]) <= SY_QP_MAX_ABS)) {
         return SY_ERR_RANGE;
     }
-    if (!((in->t_s - in->t_s) + sy_ctrl_nan3(in->r_m) + sy_ctrl_nan3(in->v_m_s) +
-              sy_ctrl_nan3(in->q) + (in->q[3] - in->q[3]) + sy_ctrl_nan3(in->w_rad_s) +
-              sy_ctrl_nan3(in->r_d_m) + sy_ctrl_nan3(in->v_d_m_s) + sy_ctrl_nan3(in->a_d_m_s2) +
+    if (!((in->t_s - in->t_s) + sy_step_nan3(in->r_m) + sy_step_nan3(in->v_m_s) +
+              sy_step_nan3(in->q) + (in->q[3] - in->q[3]) + sy_step_nan3(in->w_rad_s) +
+              sy_step_nan3(in->r_d_m) + sy_step_nan3(in->v_d_m_s) + sy_step_nan3(in->a_d_m_s2) +
               (in->yaw_d_rad - in->yaw_d_rad) ==
           0.0f)) {
         return SY_ERR_NONFINITE;
@@ -240,15 +240,15 @@ static SY_NOINLINE sy_status_t sy_ctrl_check_inputs(const sy_controller_state_t 
     if (set->count < 0 || set->count > SY_MAX_OBSTACLES) {
         return SY_ERR_COUNT;
     }
-    return SY_OK; /* each obstacle is checked in sy_ctrl_rows, with its row */
+    return SY_OK; /* each obstacle is checked in sy_step_rows, with its row */
 }
 
 /* The input checks of obstacle k. Fused into the row loop, which loads the
  * same values right after. */
-SY_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set, int k)
+SY_INLINE sy_status_t sy_step_check_obstacle(const sy_obstacle_set_t *set, int k)
 {
-    if (!(sy_ctrl_nan3(set->position_m[k]) + sy_ctrl_nan3(set->velocity_mps[k]) +
-              sy_ctrl_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
+    if (!(sy_step_nan3(set->position_m[k]) + sy_step_nan3(set->velocity_mps[k]) +
+              sy_step_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
               (set->tau_s[k] - set->tau_s[k]) +
               (set->position_var_m2[k] - set->position_var_m2[k]) ==
           0.0f)) {
@@ -264,13 +264,13 @@ SY_INLINE sy_status_t sy_ctrl_check_obstacle(const sy_obstacle_set_t *set, int k
 /* A row error at obstacle from - 1 is returned only if obstacles from .. N - 1
  * pass their input checks: the same first error as checking all inputs
  * before any row. */
-static sy_status_t sy_ctrl_rows_error(const sy_obstacle_set_t *set, int from, sy_status_t error)
+static sy_status_t sy_step_rows_error(const sy_obstacle_set_t *set, int from, sy_status_t error)
 {
     sy_status_t s;
     int k;
 
     for (k = from; k < set->count; k++) {
-        s = sy_ctrl_check_obstacle(set, k);
+        s = sy_step_check_obstacle(set, k);
         if (s != SY_OK) {
             return s;
         }
@@ -280,7 +280,7 @@ static sy_status_t sy_ctrl_rows_error(const sy_obstacle_set_t *set, int from, sy
 
 /* ------------------------------------------------ stage 1-3: rows, h, pois */
 
-static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
+static SY_NOINLINE sy_status_t sy_step_rows(const sy_controller_params_t *p,
                                             const sy_controller_state_t *state,
                                             sy_controller_work_t *work,
                                             const sy_controller_input_t *in)
@@ -310,7 +310,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
 
         const sy_cbf_row_t *row = &work->rows[k];
 
-        s = sy_ctrl_check_obstacle(set, k);
+        s = sy_step_check_obstacle(set, k);
         if (s != SY_OK) {
             return s;
         }
@@ -332,11 +332,11 @@ static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
         s = sy_cbf_row_core(&cbf, r, v, set->position_m[k], set->velocity_mps[k],
                             set->accel_mps2[k], &work->rows[k]);
         if (s < 0) {
-            return sy_ctrl_rows_error(set, k + 1, s);
+            return sy_step_rows_error(set, k + 1, s);
         }
         if (s != SY_OK) {
             work->flags |= SY_CONTROLLER_CBF_DEGENERATE;
-            status = sy_ctrl_worse(status, s);
+            status = sy_step_worse(status, s);
         }
         /* the QP's row k, written here while it is in registers */
         qp->a_cbf[k][0] = row->a[0];
@@ -347,13 +347,13 @@ static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
         h = row->b - (row->a[0] * mu[0] + row->a[1] * mu[1] + row->a[2] * mu[2]);
         range = sqrtf(dx * dx + dy * dy);
         if (!(sy_nan_unless_finite(h) + sy_nan_unless_finite(range) == 0.0f)) {
-            return sy_ctrl_rows_error(set, k + 1, SY_ERR_NONFINITE);
+            return sy_step_rows_error(set, k + 1, SY_ERR_NONFINITE);
         }
         work->h_prev[k] = h;
         if (range > SY_DISTANCE_MAX_M) {
             range = SY_DISTANCE_MAX_M;
             work->flags |= SY_CONTROLLER_PERCEPTION_CLAMPED;
-            status = sy_ctrl_worse(status, SY_CLAMPED);
+            status = sy_step_worse(status, SY_CLAMPED);
         }
         pin->r_m[k] = range;
         pin->theta_rad[k] = sy_atan2_fast(dy, dx);
@@ -370,7 +370,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_rows(const sy_controller_params_t *p,
  * that follows; a bad rho or sigma there fails the step before anything of
  * this stage is committed. */
 /* Returns 1 if the step must stop (an error, kept in work->status). */
-static SY_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
+static SY_NOINLINE int sy_step_explore(const sy_controller_params_t *p,
                                        const sy_controller_state_t *state,
                                        sy_controller_work_t *work, const sy_controller_input_t *in)
 {
@@ -443,14 +443,14 @@ static SY_NOINLINE int sy_ctrl_explore(const sy_controller_params_t *p,
 
 /* The safety-aware search alone: the deepest call chain of the step, kept in
  * a stage of its own with a minimal frame. */
-static SY_NOINLINE sy_status_t sy_ctrl_perceive(const sy_controller_params_t *p, float psi_prev,
+static SY_NOINLINE sy_status_t sy_step_perceive(const sy_controller_params_t *p, float psi_prev,
                                                 sy_controller_work_t *work)
 {
     return sy_perception_step(&p->perception, &work->perception_in, psi_prev, &work->perception,
                               &work->yaw);
 }
 
-static SY_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
+static SY_NOINLINE sy_status_t sy_step_yaw(const sy_controller_params_t *p,
                                            const sy_controller_state_t *state,
                                            sy_controller_work_t *work,
                                            const sy_controller_input_t *in)
@@ -459,7 +459,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
     float psi = state->psi_prev_rad;
     int k, best;
 
-    switch (p->yaw_method) { /* the baselines; safety-aware is sy_ctrl_perceive */
+    switch (p->yaw_method) { /* the baselines; safety-aware is sy_step_perceive */
     case SY_YAW_FIXED: psi = in->has_yaw_d ? in->yaw_d_rad : p->fixed_yaw_rad; break;
     case SY_YAW_LOOK_AHEAD: {
         const float vx = in->v_d_m_s[0], vy = in->v_d_m_s[1];
@@ -484,7 +484,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
         }
         break;
     }
-    work->psi_d = sy_ctrl_wrap(psi);
+    work->psi_d = sy_step_wrap(psi);
     work->yaw.psi_d_rad = work->psi_d;
     work->yaw.gamma_bar = 0.0f;
     work->yaw.gamma_max = 0.0f;
@@ -495,7 +495,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_yaw(const sy_controller_params_t *p,
 /* ----------------------------------------------- stage 4b: yaw shaping */
 
 /* psi_cmd and its rate after one step towards psi_d (controller.h 4b). */
-static SY_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
+static SY_NOINLINE void sy_step_shape_yaw(const sy_controller_params_t *p,
                                           const sy_controller_state_t *state,
                                           sy_controller_work_t *work, float t_s)
 {
@@ -509,12 +509,12 @@ static SY_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
         return;
     }
     if (!(dt > 0.0f)) {
-        work->psi_cmd = sy_ctrl_wrap(state->psi_cmd_rad);
+        work->psi_cmd = sy_step_wrap(state->psi_cmd_rad);
         work->yaw_rate = state->yaw_rate_rad_s;
         return;
     }
     dt = dt < SY_YAW_SHAPING_DT_MAX_S ? dt : SY_YAW_SHAPING_DT_MAX_S;
-    e = sy_ctrl_wrap(work->psi_d - state->psi_cmd_rad);
+    e = sy_step_wrap(work->psi_d - state->psi_cmd_rad);
     e_abs = fabsf(e);
     stop = sqrtf(0.25f * a * a * dt * dt + 2.0f * a * e_abs) - 0.5f * a * dt;
     stop = stop > 0.0f ? stop : 0.0f; /* (A dt / 2)^2 may underflow: never below 0 */
@@ -527,12 +527,12 @@ static SY_NOINLINE void sy_ctrl_shape_yaw(const sy_controller_params_t *p,
     dw = dw < -a * dt ? -a * dt : dw;
     rate = state->yaw_rate_rad_s + dw;
     work->yaw_rate = rate;
-    work->psi_cmd = sy_ctrl_wrap(state->psi_cmd_rad + rate * dt);
+    work->psi_cmd = sy_step_wrap(state->psi_cmd_rad + rate * dt);
 }
 
 /* ------------------------------------------ stage 5: LQR, CLF row and QP */
 
-static SY_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t *p,
+static SY_NOINLINE sy_status_t sy_step_filter(const sy_controller_params_t *p,
                                               sy_controller_work_t *work,
                                               const sy_controller_input_t *in)
 {
@@ -577,7 +577,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t *p,
         }
         return s;
     }
-    /* n_cbf, a_cbf and b_cbf are filled by sy_ctrl_rows */
+    /* n_cbf, a_cbf and b_cbf are filled by sy_step_rows */
     SY_UNROLL(3)
     for (i = 0; i < 3; i++) {
         qp->a_clf[i] = work->clf.a[i];
@@ -602,7 +602,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_filter(const sy_controller_params_t *p,
 
 /* ---------------------------------------- stage 6: attitude and the mixer */
 
-static SY_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t *p,
+static SY_NOINLINE sy_status_t sy_step_actuate(const sy_controller_params_t *p,
                                                sy_controller_work_t *work,
                                                const sy_controller_input_t *in)
 {
@@ -617,21 +617,21 @@ static SY_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t *p,
     }
     if (s != SY_OK) {
         work->flags |= SY_CONTROLLER_ATTITUDE_CLAMPED;
-        status = sy_ctrl_worse(status, s);
+        status = sy_step_worse(status, s);
     }
     s = sy_ctl_attitude_core(&p->attitude, in->q, in->w_rad_s, work->target.q_d, zero, zero,
                              &work->attitude);
     if (s < 0) {
         return s;
     }
-    status = sy_ctrl_worse(status, s);
+    status = sy_step_worse(status, s);
     s = sy_ctl_mix_core(&p->mixer, work->target.thrust_n, work->attitude.tau_n_m, &work->mix);
     if (s < 0) {
         return s;
     }
     if (s != SY_OK) {
         work->flags |= SY_CONTROLLER_MIX_SATURATED;
-        status = sy_ctrl_worse(status, s);
+        status = sy_step_worse(status, s);
     }
     return status;
 }
@@ -639,7 +639,7 @@ static SY_NOINLINE sy_status_t sy_ctrl_actuate(const sy_controller_params_t *p,
 /* ---------------------------------------------------------------- commit */
 
 /* min_k h_k at the new mu, min h_k at mu_prev and min B_k. */
-SY_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n, sy_controller_diag_t *diag)
+SY_INLINE void sy_step_minima(const sy_controller_work_t *work, int n, sy_controller_diag_t *diag)
 {
     float h_min = SY_CONTROLLER_NO_OBSTACLE, hp_min = SY_CONTROLLER_NO_OBSTACLE;
     float b_min = SY_CONTROLLER_NO_OBSTACLE;
@@ -658,7 +658,7 @@ SY_INLINE void sy_ctrl_minima(const sy_controller_work_t *work, int n, sy_contro
     diag->min_barrier_m = b_min;
 }
 
-static SY_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
+static SY_NOINLINE void sy_step_commit(sy_controller_state_t *state,
                                        const sy_controller_work_t *work,
                                        const sy_controller_input_t *in, sy_controller_output_t *out)
 {
@@ -693,7 +693,7 @@ static SY_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
     diag->n_obstacles = in->obstacles.count;
     diag->delta = work->delta;
     diag->clf_value = work->clf.value;
-    sy_ctrl_minima(work, in->obstacles.count, diag);
+    sy_step_minima(work, in->obstacles.count, diag);
     diag->gamma_max = work->yaw.gamma_max;
     diag->perception_status = work->perception_status;
     diag->perception_evaluations = work->yaw.evaluations;
@@ -724,18 +724,18 @@ static SY_NOINLINE void sy_ctrl_commit(sy_controller_state_t *state,
 
 /* Stage helpers for the dispatcher: fold a stage status into work->status;
  * 1 if the step must stop (negative status, kept in work->status). */
-SY_INLINE int sy_ctrl_fold(sy_controller_work_t *work, sy_status_t s)
+SY_INLINE int sy_step_fold(sy_controller_work_t *work, sy_status_t s)
 {
     if (s < 0) {
         work->status = s;
         return 1;
     }
-    work->status = sy_ctrl_worse(work->status, s);
+    work->status = sy_step_worse(work->status, s);
     return 0;
 }
 
 /* After the yaw stage: flags, psi_d, and the status folded in. */
-static SY_NOINLINE int sy_ctrl_yaw_done(const sy_controller_params_t *params,
+static SY_NOINLINE int sy_step_yaw_done(const sy_controller_params_t *params,
                                         sy_controller_work_t *work, sy_status_t s)
 {
     if ((params->yaw_method == SY_YAW_SAFETY_AWARE ||
@@ -753,11 +753,11 @@ static SY_NOINLINE int sy_ctrl_yaw_done(const sy_controller_params_t *params,
             if (s != SY_OK) {
                 work->flags |= SY_CONTROLLER_PERCEPTION_CLAMPED;
             }
-            work->psi_d = sy_ctrl_wrap(work->yaw.psi_d_rad);
+            work->psi_d = sy_step_wrap(work->yaw.psi_d_rad);
         }
     }
     work->perception_status = s;
-    return sy_ctrl_fold(work, s);
+    return sy_step_fold(work, s);
 }
 
 /* The dispatcher keeps only its five pointers live: its frame plus the
@@ -771,27 +771,27 @@ sy_status_t sy_controller_step(const sy_controller_params_t *params, sy_controll
     if (params == NULL || state == NULL || work == NULL || in == NULL || out == NULL) {
         return SY_ERR_NULL;
     }
-    status = sy_ctrl_check_params(params);
+    status = sy_step_check_params(params);
     if (status == SY_OK) {
-        status = sy_ctrl_check_inputs(state, in);
+        status = sy_step_check_inputs(state, in);
     }
     if (status != SY_OK) {
         return status;
     }
     work->flags = 0;
     work->status = SY_OK;
-    if (sy_ctrl_fold(work, sy_ctrl_rows(params, state, work, in)) ||
-        (params->yaw_method == SY_YAW_SAFETY_EXPLORE && sy_ctrl_explore(params, state, work, in)) ||
-        sy_ctrl_yaw_done(params, work,
+    if (sy_step_fold(work, sy_step_rows(params, state, work, in)) ||
+        (params->yaw_method == SY_YAW_SAFETY_EXPLORE && sy_step_explore(params, state, work, in)) ||
+        sy_step_yaw_done(params, work,
                          params->yaw_method == SY_YAW_SAFETY_AWARE ||
                                  params->yaw_method == SY_YAW_SAFETY_EXPLORE
-                             ? sy_ctrl_perceive(params, state->psi_prev_rad, work)
-                             : sy_ctrl_yaw(params, state, work, in)) ||
-        (sy_ctrl_shape_yaw(params, state, work, in->t_s), 0) ||
-        sy_ctrl_fold(work, sy_ctrl_filter(params, work, in)) ||
-        sy_ctrl_fold(work, sy_ctrl_actuate(params, work, in))) {
+                             ? sy_step_perceive(params, state->psi_prev_rad, work)
+                             : sy_step_yaw(params, state, work, in)) ||
+        (sy_step_shape_yaw(params, state, work, in->t_s), 0) ||
+        sy_step_fold(work, sy_step_filter(params, work, in)) ||
+        sy_step_fold(work, sy_step_actuate(params, work, in))) {
         return work->status;
     }
-    sy_ctrl_commit(state, work, in, out);
+    sy_step_commit(state, work, in, out);
     return out->status;
 }

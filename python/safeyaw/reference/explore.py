@@ -1,7 +1,7 @@
 """Float64 reference of the exploration term (ours, not the paper's).
 
 Written from the derivation in ``docs/perception.md`` ("Exploration"), not from the C core
-(``sy_ctrl_explore`` in ``controller.c``, ``add_explore`` in ``perception.c``).
+(``sy_step_explore`` in ``controller.c``, ``add_explore`` in ``perception.c``).
 
 The paper's density has points of interest only for obstacles already detected. The
 exploration term adds, on J = 20 bearings theta_j = -pi + j 2 pi / J, the risk of an
