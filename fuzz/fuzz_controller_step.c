@@ -126,8 +126,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         in.obstacles.id[k] = k;
         for (int j = 0; j < 3; j++) {
             in.obstacles.position_m[k][j] = in.r_m[j] + fz_float(&f, 2.0f);
-            in.obstacles.velocity_mps[k][j] = fz_float(&f, 2.0f);
-            in.obstacles.accel_mps2[k][j] = (k & 1) ? fz_float(&f, 1.0f) : 0.0f;
+            in.obstacles.velocity_m_s[k][j] = fz_float(&f, 2.0f);
+            in.obstacles.accel_m_s2[k][j] = (k & 1) ? fz_float(&f, 1.0f) : 0.0f;
         }
         in.obstacles.radius_m[k] = fabsf(fz_float(&f, 0.3f));
         in.obstacles.tau_s[k] = fabsf(fz_float(&f, 3.0f));

@@ -44,8 +44,8 @@ static void fuzz_check_prediction(float t_s)
     for (i = 0; i < g_set.count; ++i) {
         for (k = 0; k < 3; ++k) {
             FUZZ_CHECK(isfinite(g_set.position_m[i][k]));
-            FUZZ_CHECK(isfinite(g_set.velocity_mps[i][k]));
-            FUZZ_CHECK(isfinite(g_set.accel_mps2[i][k]));
+            FUZZ_CHECK(isfinite(g_set.velocity_m_s[i][k]));
+            FUZZ_CHECK(isfinite(g_set.accel_m_s2[i][k]));
         }
         FUZZ_CHECK(isfinite(g_set.radius_m[i]) && g_set.radius_m[i] >= 0.0f);
         FUZZ_CHECK(isfinite(g_set.tau_s[i]) && g_set.tau_s[i] >= 0.0f);

@@ -41,8 +41,8 @@ static void check_prediction(float t_s)
     for (int i = 0; i < g_set.count; ++i) {
         for (int k = 0; k < 3; ++k) {
             FUZZ_CHECK(isfinite(g_set.position_m[i][k]));
-            FUZZ_CHECK(isfinite(g_set.velocity_mps[i][k]));
-            FUZZ_CHECK(isfinite(g_set.accel_mps2[i][k]));
+            FUZZ_CHECK(isfinite(g_set.velocity_m_s[i][k]));
+            FUZZ_CHECK(isfinite(g_set.accel_m_s2[i][k]));
         }
         FUZZ_CHECK(isfinite(g_set.tau_s[i]) && g_set.tau_s[i] >= 0.0f);
         FUZZ_CHECK(g_set.tau_s[i] <= g_tracks.params.timeout_s);
@@ -60,9 +60,9 @@ static sy_tracks_params_t read_params(fz_t *f)
         p.gain_pos = fz_float(f, 1.0f);
         p.gain_vel = fz_float(f, 2.0f);
         p.min_dt_s = fz_float(f, 0.01f);
-        p.max_speed_mps = fz_float(f, 20.0f);
+        p.max_speed_m_s = fz_float(f, 20.0f);
         p.filter = (int)(fz_u8(f) % 3) - (fz_u8(f) & 1);
-        p.accel_std_mps2 = fz_float(f, 5.0f);
+        p.accel_std_m_s2 = fz_float(f, 5.0f);
         p.meas_std_m = fz_float(f, 0.5f);
         p.gate_nis = fz_float(f, 50.0f);
     }
@@ -92,7 +92,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             }
             d.has_velocity = (fz_u8(&f) & 3) == 0;
             for (int k = 0; k < 3; ++k) {
-                d.velocity_mps[k] = fz_float(&f, 2.0f);
+                d.velocity_m_s[k] = fz_float(&f, 2.0f);
             }
             d.radius_m = fz_float(&f, 0.5f);
             const float t_new = now + fz_float(&f, 0.5f);

@@ -88,10 +88,10 @@ def random_case(rng, n_max=10, d_min=0.25):
     )
     obstacles = Obstacles(
         position_m=f32(pos),
-        velocity_mps=f32(rng.normal(0, 0.5, (n, 3))),
+        velocity_m_s=f32(rng.normal(0, 0.5, (n, 3))),
         radius_m=f32(rng.uniform(0.05, 0.2, n)),
         tau_s=f32(rng.uniform(0, 2, n)),
-        accel_mps2=f32(rng.normal(0, 0.2, (n, 3)) * (rng.random() < 0.5)),
+        accel_m_s2=f32(rng.normal(0, 0.2, (n, 3)) * (rng.random() < 0.5)),
     )
     state = ControllerState(
         mu_prev_m_s2=f32(rng.uniform(-3, 3, 3)), psi_prev_rad=float(f32(rng.uniform(-3, 3)))
@@ -214,13 +214,13 @@ def test_safety_aware_matches_reference():
                 vehicle.r_m,
                 vehicle.v_m_s,
                 obstacles.position_m[k],
-                obstacles.velocity_mps[k],
+                obstacles.velocity_m_s[k],
                 ref.safety.CbfParams(
                     radius_m=1.5 * (obstacles.radius_m[k] + params.uav_radius_m),
                     zeta=1.0,
                     omega_n_rad_s=2.0,
                 ),
-                obstacles.accel_mps2[k],
+                obstacles.accel_m_s2[k],
                 mu=state.mu_prev_m_s2,
             )
             for k in range(n)
@@ -254,7 +254,7 @@ HOVER = VehicleState(r_m=[0.0, 0.0, 1.0], v_m_s=[0.0, 0.0, 0.0])
 
 
 def one_obstacle(pos, vel=(0.0, 0.0, 0.0), radius=0.1, tau=0.0):
-    return Obstacles(position_m=[pos], velocity_mps=[vel], radius_m=[radius], tau_s=[tau])
+    return Obstacles(position_m=[pos], velocity_m_s=[vel], radius_m=[radius], tau_s=[tau])
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -307,7 +307,7 @@ def test_nearest_obstacle_yaw(backend):
     # nearer by the barrier B = |d| - R: the big one at 1.2 m beats the small one at 1.0 m
     obs = Obstacles(
         position_m=[[1.0, 0.0, 1.0], [0.0, 1.2, 1.0], [-3.0, 0.0, 1.0]],
-        velocity_mps=np.zeros((3, 3)),
+        velocity_m_s=np.zeros((3, 3)),
         radius_m=[0.05, 0.4, 0.1],
         tau_s=[0.0, 0.0, 0.0],
     )
@@ -332,7 +332,7 @@ def test_safety_aware_looks_at_the_risky_obstacle(backend):
     for closing, bearing in ((0, math.pi / 2), (1, -math.pi / 2)):
         vel = np.zeros((2, 3))
         vel[closing] = [0.0, -np.sign(pos[closing][1]) * 1.0, 0.0]
-        obs = Obstacles(position_m=pos, velocity_mps=vel, radius_m=[0.1, 0.1], tau_s=[0, 0])
+        obs = Obstacles(position_m=pos, velocity_m_s=vel, radius_m=[0.1, 0.1], tau_s=[0, 0])
         out = backend.controller_step(HOVER, Setpoint(r_d_m=[0, 0, 1]), obs, 0.0, params=params)
         assert abs(math.remainder(out.psi_d_rad - bearing, 2 * math.pi)) < math.radians(2)
         assert out.diag.gamma_max > 0
@@ -398,7 +398,7 @@ def test_infeasible_status_propagates(backend):
     vel = -dirs * 2.0  # all closing in at 2 m/s
     obs = Obstacles(
         position_m=HOVER.r_m + 0.3 * dirs,
-        velocity_mps=vel,
+        velocity_m_s=vel,
         radius_m=np.full(6, 0.1),
         tau_s=np.zeros(6),
     )
@@ -453,7 +453,7 @@ BAD_C = [
     ("in", "obstacles.radius_m.0", -0.1, Status.ERR_RANGE),
     ("in", "obstacles.tau_s.0", -1.0, Status.ERR_RANGE),
     ("in", "obstacles.tau_s.0", math.nan, Status.ERR_NONFINITE),
-    ("in", "obstacles.velocity_mps.0.1", math.inf, Status.ERR_NONFINITE),
+    ("in", "obstacles.velocity_m_s.0.1", math.inf, Status.ERR_NONFINITE),
     ("in", "r_d_m.1", 1e5, Status.ERR_RANGE),  # the QP rejects |b_clf| > 1e6
     ("params", "yaw_method", 5, Status.ERR_RANGE),
     ("params", "explore_speed_m_s", -0.1, Status.ERR_RANGE),
@@ -611,7 +611,7 @@ def test_stateful_controller_with_tracks():
     """The C Controller keeps its state between steps and consumes sy_tracks_predict's set;
     the reference fed the same states gives the same commands."""
     tracks = Tracks()
-    tracks.update(3, [1.0, 0.5, 1.0], 0.1, 0.0, velocity_mps=[-0.5, 0.0, 0.0])
+    tracks.update(3, [1.0, 0.5, 1.0], 0.1, 0.0, velocity_m_s=[-0.5, 0.0, 0.0])
     params = ControllerParams(yaw_method=YawMethod.NEAREST)
     ctl = Controller(params, psi0_rad=0.2)
     assert ctl.state.psi_prev_rad == pytest.approx(0.2)
@@ -769,7 +769,7 @@ def test_reversal_margin_is_twice_speed_times_age_and_bounded():
     while obstacles.count != 1:
         vehicle, setpoint, obstacles, state = random_case(rng, n_max=1)
     paper = ControllerParams(cbf_reversal=False)
-    speed_0 = float(np.linalg.norm(obstacles.velocity_mps[0]))
+    speed_0 = float(np.linalg.norm(obstacles.velocity_m_s[0]))
     for tau, var, k in ((0.0, 0.0, 0.0), (0.05, 0.0, 0.0), (0.05, 0.0025, 2.0), (5.0, 0.0, 0.0)):
         obs = replace(obstacles, tau_s=f32([tau]), position_var_m2=f32([var]))
         margin = min(2.0 * speed_0 * tau + k * math.sqrt(var), 0.3)

@@ -181,7 +181,7 @@ def _random_state(rng):
     pos = np.stack([dist * np.cos(ang), dist * np.sin(ang), 1.0 + rng.normal(0, 0.1, n)], 1)
     obs = Obstacles(
         position_m=pos.reshape(n, 3),
-        velocity_mps=rng.normal(0.0, 0.4, (n, 3)),
+        velocity_m_s=rng.normal(0.0, 0.4, (n, 3)),
         radius_m=np.full(n, 0.1),
         tau_s=rng.uniform(0.0, 1.5, n),
     )
@@ -224,7 +224,7 @@ def _pois(veh, obs, state, p):
     cbf = CbfParams(radius_m=1.5 * (0.1 + 0.0685), zeta=1.0, omega_n_rad_s=2.0)
     h = np.array(
         [
-            cbf_row(veh.r_m, veh.v_m_s, obs.position_m[k], obs.velocity_mps[k], cbf,
+            cbf_row(veh.r_m, veh.v_m_s, obs.position_m[k], obs.velocity_m_s[k], cbf,
                     np.zeros(3), mu=state.mu_prev_m_s2).h
             for k in range(obs.count)
         ]

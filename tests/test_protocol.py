@@ -42,8 +42,8 @@ def py_to_c(msg: P.Message) -> object:
         d = m.detection
         d.id = msg.id
         d.position_m = list(msg.position_m)
-        d.has_velocity = msg.velocity_mps is not None
-        d.velocity_mps = list(msg.velocity_mps) if msg.velocity_mps is not None else [0, 0, 0]
+        d.has_velocity = msg.velocity_m_s is not None
+        d.velocity_m_s = list(msg.velocity_m_s) if msg.velocity_m_s is not None else [0, 0, 0]
         d.radius_m = msg.radius_m
         d.age_s = msg.age_s
     elif isinstance(msg, P.Remove):
@@ -95,7 +95,7 @@ def c_to_py(m: object) -> P.Message:
             position_m=tuple(d.position_m),
             radius_m=d.radius_m,
             age_s=d.age_s,
-            velocity_mps=tuple(d.velocity_mps) if d.has_velocity else None,
+            velocity_m_s=tuple(d.velocity_m_s) if d.has_velocity else None,
         )
     if kind == P.T_REMOVE:
         return P.Remove(seq, m.remove_id)
@@ -176,7 +176,7 @@ def random_message(rng: np.random.Generator, kind: int | None = None, grid: bool
             position_m=tuple(f32(v) for v in rng.uniform(-scale, scale, 3)),
             radius_m=q(0.0, 65.5, 1e-3),
             age_s=q(0.0, 6.55, 1e-4),
-            velocity_mps=vel,
+            velocity_m_s=vel,
         )
     if kind == P.T_REMOVE:
         return P.Remove(seq, int(rng.integers(0, 65536)))
@@ -231,10 +231,10 @@ def assert_quantised(original: P.Message, decoded: P.Message) -> None:
         assert decoded.position_m == tuple(f32(v) for v in original.position_m)
         assert decoded.radius_m == pytest.approx(original.radius_m, abs=0.5e-3 + 5e-6)
         assert decoded.age_s == pytest.approx(original.age_s, abs=0.5e-4 + 1e-6)
-        if original.velocity_mps is None:
-            assert decoded.velocity_mps is None
+        if original.velocity_m_s is None:
+            assert decoded.velocity_m_s is None
         else:
-            for a, b in zip(decoded.velocity_mps, original.velocity_mps, strict=True):
+            for a, b in zip(decoded.velocity_m_s, original.velocity_m_s, strict=True):
                 assert a == pytest.approx(b, abs=0.5e-3 + 5e-6)
     elif isinstance(original, P.Telemetry):
         assert decoded == P.Telemetry(
@@ -312,7 +312,7 @@ def test_decoded_detection_layout() -> None:
     assert st == Status.OK
     assert (out.seq, out.detection.id, out.detection.has_velocity) == (0xBEEF, 513, 1)
     assert list(out.detection.position_m) == [1.5, -2.0, 0.25]
-    assert list(out.detection.velocity_mps) == [1.0, -0.25, f32(0.001)]
+    assert list(out.detection.velocity_m_s) == [1.0, -0.25, f32(0.001)]
     assert out.detection.radius_m == f32(0.1) and out.detection.age_s == f32(0.002)
     assert P.decode(packet) == c_to_py(out)
     tele = struct.pack("<BBHI4fbBH", 1, 0x82, 7, 123456789, 0.5, 2.0, 0.0, FLT_MAX, -5, 3, 480)
@@ -355,9 +355,9 @@ def test_encoders_refuse_oversize_and_small_buffers() -> None:
         (P.Detection(1, 2, (0, 0, 0), 65.6), "radius_m", Status.ERR_RANGE),
         (P.Detection(1, 2, (0, 0, 0), 0.1, 6.6), "age_s", Status.ERR_RANGE),
         (P.Detection(1, 2, (0, 0, 0), 0.1, -1e-3), "age_s", Status.ERR_RANGE),
-        (P.Detection(1, 2, (0, 0, 0), 0.1, 0.0, (32.8, 0, 0)), "velocity_mps", Status.ERR_RANGE),
-        (P.Detection(1, 2, (0, 0, 0), 0.1, 0.0, (0, -1e9, 0)), "velocity_mps", Status.ERR_RANGE),
-        (P.Detection(1, 2, (0, 0, 0), 0.1, 0.0, (0, 0, NAN)), "velocity_mps", Status.ERR_NONFINITE),
+        (P.Detection(1, 2, (0, 0, 0), 0.1, 0.0, (32.8, 0, 0)), "velocity_m_s", Status.ERR_RANGE),
+        (P.Detection(1, 2, (0, 0, 0), 0.1, 0.0, (0, -1e9, 0)), "velocity_m_s", Status.ERR_RANGE),
+        (P.Detection(1, 2, (0, 0, 0), 0.1, 0.0, (0, 0, NAN)), "velocity_m_s", Status.ERR_NONFINITE),
         (P.Detection(1, 70000, (0, 0, 0), 0.1), "id", Status.ERR_RANGE),
         (P.Detection(-1, 2, (0, 0, 0), 0.1), "seq", Status.ERR_RANGE),
         (P.Remove(65536, 1), "seq", Status.ERR_RANGE),
@@ -619,7 +619,7 @@ def test_apply_detection_clear_remove_ping() -> None:
     assert ack.ack.last_valid == 1 and ack.seq == 7
     track = next(t for t in link.tracks.tracks() if t.id == 77)
     assert track.last_seen_s == pytest.approx(1.45, abs=1e-6)  # receive time - age
-    np.testing.assert_allclose(track.velocity_mps, [0.5, 0.0, -0.1], atol=1e-6)
+    np.testing.assert_allclose(track.velocity_m_s, [0.5, 0.0, -0.1], atol=1e-6)
     np.testing.assert_allclose(track.position_m, [1.0, 2.0, 0.5])
     assert track.radius_m == pytest.approx(0.2)
     # the ACK encodes and the host decodes it

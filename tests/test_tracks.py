@@ -80,9 +80,9 @@ class Model:
                 s["v"] = s["v"] + p.gain_vel / dt * e
         status = Status.OK
         speed = float(np.linalg.norm(s["v"]))
-        if speed > p.max_speed_mps:
-            s["v"] = s["v"] * (p.max_speed_mps / speed)
-            if speed > p.max_speed_mps * (1 + 8 * EPS32):  # documented report threshold
+        if speed > p.max_speed_m_s:
+            s["v"] = s["v"] * (p.max_speed_m_s / speed)
+            if speed > p.max_speed_m_s * (1 + 8 * EPS32):  # documented report threshold
                 status = Status.CLAMPED
         s["x"] = np.clip(s["x"], -1e3, 1e3)
         s.update(id=id_, r=r, seen=t)
@@ -120,8 +120,8 @@ def assert_same(tracks: Tracks, model: Model, t: float, tol: float = 2e-4) -> No
     for k, (_, x, v, r, tau) in enumerate(rows):
         scale = 1.0 + float(np.max(np.abs(x)))
         np.testing.assert_allclose(got.position_m[k], x, rtol=0, atol=tol * scale)
-        np.testing.assert_allclose(got.velocity_mps[k], v, rtol=0, atol=tol * (1 + np.abs(v).max()))
-        np.testing.assert_allclose(got.accel_mps2[k], 0.0, atol=0)
+        np.testing.assert_allclose(got.velocity_m_s[k], v, rtol=0, atol=tol * (1 + np.abs(v).max()))
+        np.testing.assert_allclose(got.accel_m_s2[k], 0.0, atol=0)
         assert got.radius_m[k] == pytest.approx(r, rel=1e-6)
         assert got.tau_s[k] == pytest.approx(tau, abs=1e-5 * (1 + t))
         assert got.tau_s[k] >= 0.0
@@ -144,7 +144,7 @@ def test_constant_velocity_target_is_tracked_exactly() -> None:
         got = tr.predict(t)
         assert got.count == 1
         truth_t = t - 0.0
-        np.testing.assert_allclose(got.velocity_mps[0], v, atol=2e-3)
+        np.testing.assert_allclose(got.velocity_m_s[0], v, atol=2e-3)
         np.testing.assert_allclose(got.position_m[0], x0 + v * truth_t, atol=2e-3)
 
 
@@ -160,7 +160,7 @@ def test_random_sequences_match_model() -> None:
             gain_pos=float(rng.uniform(0.1, 1.0)),
             gain_vel=float(rng.uniform(0.0, 0.8)),
             min_dt_s=float(rng.choice([0.0, 1e-3, 0.02])),
-            max_speed_mps=float(rng.uniform(1.0, 20.0)),
+            max_speed_m_s=float(rng.uniform(1.0, 20.0)),
         )
         tr, model = Tracks(p), Model(p)
         t = float(F32(rng.uniform(0, 100)))
@@ -203,10 +203,10 @@ def test_random_sequences_match_model() -> None:
 
 def test_prediction_and_tau() -> None:
     tr = Tracks(TracksParams(filter="alpha-beta", timeout_s=1.0))
-    tr.update(1, [0, 0, 1], 0.1, 10.0, velocity_mps=[1.0, -2.0, 0.5])
+    tr.update(1, [0, 0, 1], 0.1, 10.0, velocity_m_s=[1.0, -2.0, 0.5])
     out = tr.predict(10.5)
     np.testing.assert_allclose(out.position_m[0], [0.5, -1.0, 1.25], atol=1e-5)
-    np.testing.assert_allclose(out.velocity_mps[0], [1.0, -2.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(out.velocity_m_s[0], [1.0, -2.0, 0.5], atol=1e-6)
     assert out.tau_s[0] == pytest.approx(0.5, abs=1e-5)
     assert out.status == Status.OK
     # a controller clock read just before the sighting: tau clamped to 0
@@ -234,11 +234,11 @@ def test_expired_id_restarts_as_new_track() -> None:
     tr = Tracks(TracksParams(filter="alpha-beta", timeout_s=0.5))
     tr.update(4, [0, 0, 0], 0.1, 0.0)
     tr.update(4, [0.1, 0, 0], 0.1, 0.1)
-    assert tr.tracks()[0].velocity_mps[0] == pytest.approx(1.0, rel=1e-5)
+    assert tr.tracks()[0].velocity_m_s[0] == pytest.approx(1.0, rel=1e-5)
     tr.update(4, [5, 0, 0], 0.2, 2.0)  # far beyond the timeout: rule 1, not a 2-point start
     (track,) = tr.tracks()
     assert track.sightings == 1
-    np.testing.assert_allclose(track.velocity_mps, 0.0)
+    np.testing.assert_allclose(track.velocity_m_s, 0.0)
     np.testing.assert_allclose(track.position_m, [5, 0, 0])
     assert track.radius_m == pytest.approx(0.2)
 
@@ -274,11 +274,11 @@ def test_capacity_and_id_reuse() -> None:
 
 
 def test_speed_cap() -> None:
-    tr = Tracks(TracksParams(filter="alpha-beta", max_speed_mps=10.0))
+    tr = Tracks(TracksParams(filter="alpha-beta", max_speed_m_s=10.0))
     tr.update(1, [0, 0, 0], 0.1, 0.0)
     assert tr.update(1, [1, 0, 0], 0.1, 0.01) == Status.CLAMPED  # 100 m/s two-point start
     (track,) = tr.tracks()
-    assert np.linalg.norm(track.velocity_mps) == pytest.approx(10.0, rel=1e-5)
+    assert np.linalg.norm(track.velocity_m_s) == pytest.approx(10.0, rel=1e-5)
     assert tr.is_consistent()
 
 
@@ -286,7 +286,7 @@ def _detection(**kw: object) -> object:
     d = ffi.new("sy_detection_t *")
     d.id = kw.get("id", 3)
     d.position_m = kw.get("position_m", [1.0, 2.0, 0.5])
-    d.velocity_mps = kw.get("velocity_mps", [0.0, 0.0, 0.0])
+    d.velocity_m_s = kw.get("velocity_m_s", [0.0, 0.0, 0.0])
     d.has_velocity = kw.get("has_velocity", 0)
     d.radius_m = kw.get("radius_m", 0.1)
     d.t_s = kw.get("t_s", 1.0)
@@ -303,7 +303,7 @@ NAN, INF = math.nan, math.inf
         ({"position_m": [0, INF, 0]}, 1.0, Status.ERR_NONFINITE),
         ({"radius_m": NAN}, 1.0, Status.ERR_NONFINITE),
         ({"t_s": NAN}, 1.0, Status.ERR_NONFINITE),
-        ({"velocity_mps": [0, 0, NAN], "has_velocity": 1}, 1.0, Status.ERR_NONFINITE),
+        ({"velocity_m_s": [0, 0, NAN], "has_velocity": 1}, 1.0, Status.ERR_NONFINITE),
         ({}, NAN, Status.ERR_NONFINITE),
         ({}, INF, Status.ERR_NONFINITE),
         ({"id": -1}, 1.0, Status.ERR_RANGE),
@@ -315,7 +315,7 @@ NAN, INF = math.nan, math.inf
         ({"t_s": -1.0}, 1.0, Status.ERR_RANGE),
         ({"t_s": 0.5}, 0.8, Status.ERR_RANGE),  # update time before the latest (0.9)
         ({"t_s": 0.7}, 1.0, Status.ERR_RANGE),  # older than id 3's last sighting (0.9)
-        ({"velocity_mps": [2e3, 0, 0], "has_velocity": 1}, 1.0, Status.ERR_RANGE),
+        ({"velocity_m_s": [2e3, 0, 0], "has_velocity": 1}, 1.0, Status.ERR_RANGE),
         ({}, 2e6, Status.ERR_RANGE),
     ],
 )
@@ -330,9 +330,9 @@ def test_bad_detections_leave_table_unchanged(fields: dict, now: float, status: 
 
 def test_nan_velocity_without_flag_is_ignored() -> None:
     tr = Tracks(AB)
-    d = _detection(velocity_mps=[NAN, NAN, NAN], has_velocity=0)
+    d = _detection(velocity_m_s=[NAN, NAN, NAN], has_velocity=0)
     assert lib.sy_tracks_update(tr.cdata, d, 1.0) == Status.OK
-    assert np.all(np.isfinite(tr.tracks()[0].velocity_mps))
+    assert np.all(np.isfinite(tr.tracks()[0].velocity_m_s))
 
 
 def test_null_and_bad_calls() -> None:
@@ -369,8 +369,8 @@ def test_null_and_bad_calls() -> None:
         ("gain_vel", INF, Status.ERR_NONFINITE),
         ("min_dt_s", -1e-3, Status.ERR_RANGE),
         ("min_dt_s", 2.0, Status.ERR_RANGE),
-        ("max_speed_mps", 0.0, Status.ERR_RANGE),
-        ("max_speed_mps", 1e4, Status.ERR_RANGE),
+        ("max_speed_m_s", 0.0, Status.ERR_RANGE),
+        ("max_speed_m_s", 1e4, Status.ERR_RANGE),
     ],
 )
 def test_bad_params(field: str, value: float, status: Status) -> None:
@@ -387,7 +387,7 @@ def test_bad_params(field: str, value: float, status: Status) -> None:
 def test_defaults_agree() -> None:
     c = lib.sy_tracks_params_default()
     py = AB
-    for name in ("timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_mps"):
+    for name in ("timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_m_s"):
         assert getattr(c, name) == pytest.approx(getattr(py, name), rel=1e-7)
 
 
@@ -402,8 +402,8 @@ def test_defaults_agree() -> None:
         ({"radius_m": NAN}, "radius_m"),
         ({"radius_m": "x"}, "radius_m"),
         ({"t_s": INF}, "t_s"),
-        ({"velocity_mps": [0, 0, INF]}, "velocity_mps"),
-        ({"velocity_mps": np.zeros(4)}, "velocity_mps"),
+        ({"velocity_m_s": [0, 0, INF]}, "velocity_m_s"),
+        ({"velocity_m_s": np.zeros(4)}, "velocity_m_s"),
         ({"now_s": NAN}, "now_s"),
     ],
 )
@@ -430,7 +430,7 @@ def test_check_detects_corruption() -> None:
     tr.cdata.track[1].id = 1  # duplicate id
     assert not tr.is_consistent()
     tr.cdata.track[1].id = 2
-    tr.cdata.track[1].velocity_mps[0] = NAN
+    tr.cdata.track[1].velocity_m_s[0] = NAN
     assert not tr.is_consistent()
     out = ffi.new("sy_obstacle_set_t *")
     assert lib.sy_tracks_predict(tr.cdata, 0.1, out) == Status.ERR_RANGE  # no NaN leaves predict

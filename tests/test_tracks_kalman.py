@@ -18,8 +18,8 @@ from safeyaw.reference.tracks import KalmanParams, KalmanTrack
 
 KF = TracksParams(filter="kalman", timeout_s=10.0)
 REF = KalmanParams(
-    accel_std_mps2=KF.accel_std_mps2, meas_std_m=KF.meas_std_m, gate_nis=KF.gate_nis,
-    max_speed_mps=KF.max_speed_mps, min_dt_s=KF.min_dt_s,
+    accel_std_m_s2=KF.accel_std_m_s2, meas_std_m=KF.meas_std_m, gate_nis=KF.gate_nis,
+    max_speed_m_s=KF.max_speed_m_s, min_dt_s=KF.min_dt_s,
 )  # fmt: skip
 F32 = np.float32
 
@@ -70,7 +70,7 @@ def test_c_table_follows_the_reference(seed):
     for _ in feed(tr, ref, random_walk(np.random.default_rng(seed), 120, bounce_every=17)):
         c = tr.tracks()[0]
         np.testing.assert_allclose(c.position_m, ref.x[:, 0], atol=2e-4)
-        np.testing.assert_allclose(c.velocity_mps, ref.x[:, 1], atol=2e-3, rtol=1e-3)
+        np.testing.assert_allclose(c.velocity_m_s, ref.x[:, 1], atol=2e-3, rtol=1e-3)
         np.testing.assert_allclose(c.var_pos_m2, ref.P[:, 0, 0], rtol=1e-3, atol=1e-12)
         np.testing.assert_allclose(c.cov_pos_vel_m2_s, ref.P[:, 0, 1], rtol=1e-3, atol=1e-9)
         np.testing.assert_allclose(c.var_vel_m2_s2, ref.P[:, 1, 1], rtol=3e-3, atol=1e-9)
@@ -85,7 +85,7 @@ def test_reference_covariance_is_consistent():
     normalised estimation error squared averages 2 per axis (a 2-state chi-square) and its
     normalised innovation 1, within the sampling error of 3 x 1500 frames (about 3 %). The
     gate is set out of reach: no manoeuvres are in the model."""
-    params = KalmanParams(accel_std_mps2=0.5, meas_std_m=0.03, gate_nis=1e9)
+    params = KalmanParams(accel_std_m_s2=0.5, meas_std_m=0.03, gate_nis=1e9)
     rng = np.random.default_rng(7)
     dt, n = 0.125, 1600
     p, v = np.zeros(3), np.array([0.3, -0.2, 0.0])
@@ -93,7 +93,7 @@ def test_reference_covariance_is_consistent():
     tr.start(p + rng.normal(0, params.meas_std_m, 3), 0.0)
     nees, nis = [], []
     for k in range(1, n):
-        a = rng.normal(0, params.accel_std_mps2, 3)
+        a = rng.normal(0, params.accel_std_m_s2, 3)
         p = p + v * dt + 0.5 * a * dt * dt
         v = v + a * dt
         z = p + rng.normal(0, params.meas_std_m, 3)
@@ -116,9 +116,9 @@ def test_two_sightings_give_the_closed_form_velocity():
     tr = Tracks(KF)
     tr.update(1, [0.0, 0.0, 1.0], 0.1, 1.0)
     tr.update(1, [0.0625, -0.05, 1.0], 0.1, 1.125)
-    dt, r, big, a2 = 0.125, KF.meas_std_m**2, KF.max_speed_mps**2, KF.accel_std_mps2**2
+    dt, r, big, a2 = 0.125, KF.meas_std_m**2, KF.max_speed_m_s**2, KF.accel_std_m_s2**2
     kv = (dt * big + a2 * dt**3 / 2) / (2 * r + dt**2 * big + a2 * dt**4 / 4)
-    v = tr.tracks()[0].velocity_mps
+    v = tr.tracks()[0].velocity_m_s
     np.testing.assert_allclose(v, kv * np.array([0.0625, -0.05, 0.0]), rtol=1e-5, atol=1e-7)
     assert kv * dt == pytest.approx(1.0, abs=1e-3)
 
@@ -136,7 +136,7 @@ def bounce_errors(params: TracksParams, t_bounce_frac: float) -> list[float]:
         x = x0 - 0.5 * t if t <= tb else 0.5 * (t - tb)
         tr.update(2, [x, 1.0, 1.0], 0.1, t)
         v_true = -0.5 if t <= tb else 0.5
-        errs.append(abs(tr.tracks()[0].velocity_mps[0] - v_true))
+        errs.append(abs(tr.tracks()[0].velocity_m_s[0] - v_true))
     return errs
 
 
@@ -160,9 +160,9 @@ def test_a_bounce_is_caught_within_two_frames(frac):
 def test_measured_velocity_restarts_the_state():
     tr = Tracks(KF)
     tr.update(4, [0.0, 0.0, 1.0], 0.1, 1.0)
-    tr.update(4, [0.1, 0.0, 1.0], 0.1, 1.1, velocity_mps=[0.3, 0.2, 0.0])
+    tr.update(4, [0.1, 0.0, 1.0], 0.1, 1.1, velocity_m_s=[0.3, 0.2, 0.0])
     c = tr.tracks()[0]
-    np.testing.assert_allclose(c.velocity_mps, [0.3, 0.2, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(c.velocity_m_s, [0.3, 0.2, 0.0], rtol=1e-6)
     np.testing.assert_allclose(c.var_vel_m2_s2, KF.meas_std_m**2, rtol=1e-6)
     assert c.has_velocity
 
@@ -172,11 +172,11 @@ def test_measured_velocity_restarts_the_state():
     [
         ("filter", 2, Status.ERR_RANGE),
         ("filter", -1, Status.ERR_RANGE),
-        ("accel_std_mps2", -0.1, Status.ERR_RANGE),
-        ("accel_std_mps2", math.nan, Status.ERR_NONFINITE),
+        ("accel_std_m_s2", -0.1, Status.ERR_RANGE),
+        ("accel_std_m_s2", math.nan, Status.ERR_NONFINITE),
         ("meas_std_m", 0.0, Status.ERR_RANGE),
         ("meas_std_m", 5e-5, Status.ERR_RANGE),  # R would underflow float32 arithmetic
-        ("max_speed_mps", 5e-4, Status.ERR_RANGE),
+        ("max_speed_m_s", 5e-4, Status.ERR_RANGE),
         ("meas_std_m", 1.5, Status.ERR_RANGE),
         ("gate_nis", 0.0, Status.ERR_RANGE),
         ("gate_nis", math.inf, Status.ERR_NONFINITE),
@@ -193,7 +193,7 @@ def test_bad_kalman_params(field, value, status):
     ("kwargs", "name"),
     [
         ({"filter": "ukf"}, "filter"),
-        ({"accel_std_mps2": -1.0}, "accel_std_mps2"),
+        ({"accel_std_m_s2": -1.0}, "accel_std_m_s2"),
         ({"meas_std_m": 0.0}, "meas_std_m"),
         ({"gate_nis": 0.0}, "gate_nis"),
     ],
@@ -206,7 +206,7 @@ def test_wrapper_names_the_kalman_parameter(kwargs, name):
 def test_kalman_defaults_agree():
     c = lib.sy_tracks_params_default()
     py = TracksParams()
-    for name in ("accel_std_mps2", "meas_std_m", "gate_nis"):
+    for name in ("accel_std_m_s2", "meas_std_m", "gate_nis"):
         assert getattr(c, name) == pytest.approx(getattr(py, name), rel=1e-7)
     assert c.filter == 1 and py.filter == "kalman"  # SY_TRACK_FILTER_KALMAN
 

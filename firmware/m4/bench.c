@@ -142,9 +142,9 @@ void bench_controller_setup(void)
     for (int k = 0; k < n; ++k) {
         c->obstacles.id[k] = k;
         bench_copy(c->obstacles.position_m[k], in->position_m[k], 3);
-        bench_copy(c->obstacles.velocity_mps[k], in->velocity_mps[k], 3);
+        bench_copy(c->obstacles.velocity_m_s[k], in->velocity_m_s[k], 3);
         for (int j = 0; j < 3; ++j) {
-            c->obstacles.accel_mps2[k][j] = 0.0f;
+            c->obstacles.accel_m_s2[k][j] = 0.0f;
         }
         c->obstacles.radius_m[k] = in->radius_m[k];
         c->obstacles.tau_s[k] = in->tau_s[k];
@@ -216,7 +216,7 @@ static sy_detection_t bench_tracks_detection(int id, const float p[3], const flo
     d.id = id;
     for (int k = 0; k < 3; ++k) {
         d.position_m[k] = p[k] + v[k] * dt_s;
-        d.velocity_mps[k] = 0.0f;
+        d.velocity_m_s[k] = 0.0f;
     }
     d.has_velocity = 0;
     d.radius_m = 0.1f;
@@ -238,7 +238,7 @@ void bench_tracks_setup(void)
             const float dt_s = pass == 0 ? -0.125f : 0.0f;
             const float t_s = pass == 0 ? 0.875f : 1.0f;
             sy_detection_t d =
-                bench_tracks_detection(i, in->position_m[i], in->velocity_mps[i], dt_s, t_s);
+                bench_tracks_detection(i, in->position_m[i], in->velocity_m_s[i], dt_s, t_s);
             bench_tracks_status = (int32_t)sy_tracks_update(&bench_tracks, &d, t_s);
         }
     }

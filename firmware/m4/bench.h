@@ -68,7 +68,7 @@ typedef struct {
     float a_d_m_s2[3];
     float yaw_d_rad;
     float position_m[SY_MAX_OBSTACLES][3]; /* obstacle set, accel 0 */
-    float velocity_mps[SY_MAX_OBSTACLES][3];
+    float velocity_m_s[SY_MAX_OBSTACLES][3];
     float radius_m[SY_MAX_OBSTACLES];
     float tau_s[SY_MAX_OBSTACLES];
 } bench_controller_in_t;
@@ -126,7 +126,7 @@ typedef struct {
     int32_t count;                         /* tracks, [1, SY_MAX_OBSTACLES] */
     int32_t filter;                        /* sy_track_filter_t */
     float position_m[SY_MAX_OBSTACLES][3]; /* each track's position at t = 1 s */
-    float velocity_mps[SY_MAX_OBSTACLES][3];
+    float velocity_m_s[SY_MAX_OBSTACLES][3];
     float next_m[3]; /* the last track's detection at t = 1.125 s */
 } bench_tracks_in_t;
 

@@ -18,7 +18,7 @@ static int encode_detection(int seq, int id, float x, float vx, int has_v, float
     m.detection.id = id;
     m.detection.position_m[0] = x;
     m.detection.position_m[1] = 1.0f;
-    m.detection.velocity_mps[0] = vx;
+    m.detection.velocity_m_s[0] = vx;
     m.detection.has_velocity = has_v;
     m.detection.radius_m = 0.1f;
     m.detection.age_s = age;
@@ -43,7 +43,7 @@ static void test_tracks(void)
     }
     CHECK(sy_tracks_predict(&tracks, 1.4f, &set) == SY_OK);
     CHECK(set.count == 1 && set.id[0] == 9);
-    CHECK_NEAR(set.velocity_mps[0][0], 2.0f, 1e-4);
+    CHECK_NEAR(set.velocity_m_s[0][0], 2.0f, 1e-4);
     CHECK_NEAR(set.position_m[0][0], 2.8f, 1e-4);
     CHECK_NEAR(set.tau_s[0], 0.5f, 1e-6);
     CHECK(sy_tracks_predict(&tracks, 2.0f, &set) == SY_OK && set.count == 0); /* timeout */
@@ -73,7 +73,7 @@ static void test_protocol(void)
     CHECK(sy_protocol_handle(&st, buf, len, &tracks, 1.0f, 0, &ack) == SY_OK);
     CHECK(tracks.count == 1 && ack.ack.acked_seq == 65535 && ack.ack.track_count == 1);
     CHECK_NEAR(tracks.track[0].last_seen_s, 0.99f, 1e-6);
-    CHECK_NEAR(tracks.track[0].velocity_mps[0], -0.25f, 1e-7);
+    CHECK_NEAR(tracks.track[0].velocity_m_s[0], -0.25f, 1e-7);
     /* duplicate (replay), then seq 0 after 65535 (wraparound) */
     memcpy(&before, &tracks, sizeof tracks);
     CHECK(sy_protocol_handle(&st, buf, len, &tracks, 1.01f, 1, &ack) == SY_ERR_PROTOCOL);

@@ -247,8 +247,8 @@ static SY_NOINLINE sy_status_t sy_step_check_inputs(const sy_controller_state_t 
  * same values right after. */
 SY_INLINE sy_status_t sy_step_check_obstacle(const sy_obstacle_set_t *set, int k)
 {
-    if (!(sy_step_nan3(set->position_m[k]) + sy_step_nan3(set->velocity_mps[k]) +
-              sy_step_nan3(set->accel_mps2[k]) + (set->radius_m[k] - set->radius_m[k]) +
+    if (!(sy_step_nan3(set->position_m[k]) + sy_step_nan3(set->velocity_m_s[k]) +
+              sy_step_nan3(set->accel_m_s2[k]) + (set->radius_m[k] - set->radius_m[k]) +
               (set->tau_s[k] - set->tau_s[k]) +
               (set->position_var_m2[k] - set->position_var_m2[k]) ==
           0.0f)) {
@@ -323,14 +323,14 @@ static SY_NOINLINE sy_status_t sy_step_rows(const sy_controller_params_t *p,
                 margin = p->cbf_sigma_k * sqrtf(set->position_var_m2[k]);
             }
             if (p->cbf_reversal) {
-                const float *vk = set->velocity_mps[k];
+                const float *vk = set->velocity_m_s[k];
                 margin +=
                     2.0f * set->tau_s[k] * sqrtf(vk[0] * vk[0] + vk[1] * vk[1] + vk[2] * vk[2]);
             }
             cbf.radius_m += margin < p->cbf_margin_max_m ? margin : p->cbf_margin_max_m;
         }
-        s = sy_cbf_row_core(&cbf, r, v, set->position_m[k], set->velocity_mps[k],
-                            set->accel_mps2[k], &work->rows[k]);
+        s = sy_cbf_row_core(&cbf, r, v, set->position_m[k], set->velocity_m_s[k],
+                            set->accel_m_s2[k], &work->rows[k]);
         if (s < 0) {
             return sy_step_rows_error(set, k + 1, s);
         }

@@ -118,7 +118,7 @@ static sy_status_t sy_proto_check_detection(const sy_msg_detection_t *d, int q[6
     for (k = 0; k < 3; ++k) {
         q[k] = 0;
         if (d->has_velocity) {
-            st = sy_proto_quantise(d->velocity_mps[k], 1000.0f, -32767, 32767, &q[k]);
+            st = sy_proto_quantise(d->velocity_m_s[k], 1000.0f, -32767, 32767, &q[k]);
             if (st != SY_OK) {
                 return st;
             }
@@ -388,7 +388,7 @@ static sy_status_t decode_detection(const uint8_t *buf, sy_msg_detection_t *d)
         if (!isfinite(d->position_m[k]) || v == -32768 || (!d->has_velocity && v != 0)) {
             return SY_ERR_PROTOCOL;
         }
-        d->velocity_mps[k] = (float)v / 1000.0f;
+        d->velocity_m_s[k] = (float)v / 1000.0f;
     }
     d->radius_m = (float)sy_proto_get_u16(buf + 25) / 1000.0f;
     d->age_s = (float)sy_proto_get_u16(buf + 27) / 10000.0f;
@@ -564,7 +564,7 @@ sy_status_t sy_protocol_apply(sy_protocol_state_t *state, const sy_message_t *ms
         d.id = msg->detection.id;
         for (k = 0; k < 3; ++k) {
             d.position_m[k] = msg->detection.position_m[k];
-            d.velocity_mps[k] = msg->detection.has_velocity ? msg->detection.velocity_mps[k] : 0.0f;
+            d.velocity_m_s[k] = msg->detection.has_velocity ? msg->detection.velocity_m_s[k] : 0.0f;
         }
         d.has_velocity = msg->detection.has_velocity;
         d.radius_m = msg->detection.radius_m;

@@ -24,7 +24,7 @@ static float sy_tracks_norm3(const float v[3])
 static sy_status_t sy_tracks_check_params(const sy_tracks_params_t *p)
 {
     if (!isfinite(p->timeout_s) || !isfinite(p->gain_pos) || !isfinite(p->gain_vel) ||
-        !isfinite(p->min_dt_s) || !isfinite(p->max_speed_mps) || !isfinite(p->accel_std_mps2) ||
+        !isfinite(p->min_dt_s) || !isfinite(p->max_speed_m_s) || !isfinite(p->accel_std_m_s2) ||
         !isfinite(p->meas_std_m) || !isfinite(p->gate_nis)) {
         return SY_ERR_NONFINITE;
     }
@@ -32,10 +32,10 @@ static sy_status_t sy_tracks_check_params(const sy_tracks_params_t *p)
         !(p->gain_pos > 0.0f && p->gain_pos <= 1.0f) ||
         !(p->gain_vel >= 0.0f && p->gain_vel < 4.0f - 2.0f * p->gain_pos) ||
         !(p->min_dt_s >= 0.0f && p->min_dt_s <= 1.0f) ||
-        !(p->max_speed_mps >= SY_TRACK_SPEED_MIN_MPS &&
-          p->max_speed_mps <= SY_TRACK_SPEED_MAX_MPS) ||
+        !(p->max_speed_m_s >= SY_TRACK_SPEED_MIN_MPS &&
+          p->max_speed_m_s <= SY_TRACK_SPEED_MAX_MPS) ||
         !(p->filter == SY_TRACK_FILTER_ALPHA_BETA || p->filter == SY_TRACK_FILTER_KALMAN) ||
-        !(p->accel_std_mps2 >= 0.0f && p->accel_std_mps2 <= SY_TRACK_ACCEL_MAX_MPS2) ||
+        !(p->accel_std_m_s2 >= 0.0f && p->accel_std_m_s2 <= SY_TRACK_ACCEL_MAX_MPS2) ||
         !(p->meas_std_m >= SY_TRACK_MEAS_STD_MIN_M && p->meas_std_m <= 1.0f) ||
         !(p->gate_nis > 0.0f && p->gate_nis <= SY_TRACK_GATE_MAX)) {
         return SY_ERR_RANGE;
@@ -55,9 +55,9 @@ sy_tracks_params_t sy_tracks_params_default(void)
     p.gain_pos = 0.7f;
     p.gain_vel = 0.35f;
     p.min_dt_s = 1.0e-3f;
-    p.max_speed_mps = 10.0f;
+    p.max_speed_m_s = 10.0f;
     p.filter = SY_TRACK_FILTER_KALMAN;
-    p.accel_std_mps2 = 0.25f;
+    p.accel_std_m_s2 = 0.25f;
     p.meas_std_m = 0.02f;
     p.gate_nis = 11.34f;
     return p;
@@ -86,8 +86,8 @@ sy_status_t sy_tracks_init(sy_tracks_t *tracks, const sy_tracks_params_t *params
         tr->has_velocity = 0;
         for (k = 0; k < 3; ++k) {
             tr->position_m[k] = 0.0f;
-            tr->velocity_mps[k] = 0.0f;
-            tr->accel_mps2[k] = 0.0f;
+            tr->velocity_m_s[k] = 0.0f;
+            tr->accel_m_s2[k] = 0.0f;
             tr->var_pos_m2[k] = 0.0f;
             tr->cov_pos_vel_m2_s[k] = 0.0f;
             tr->var_vel_m2_s2[k] = 0.0f;
@@ -108,7 +108,7 @@ static int sy_tracks_expired(const sy_tracks_t *tracks, const sy_track_t *tr, fl
 static sy_status_t sy_tracks_check_detection(const sy_detection_t *d, float t_s)
 {
     if (!sy_tracks_finite3(d->position_m) || !isfinite(d->radius_m) || !isfinite(d->t_s) ||
-        (d->has_velocity && !sy_tracks_finite3(d->velocity_mps))) {
+        (d->has_velocity && !sy_tracks_finite3(d->velocity_m_s))) {
         return SY_ERR_NONFINITE;
     }
     if (d->id < 0 || d->id > SY_TRACK_ID_MAX ||
@@ -117,7 +117,7 @@ static sy_status_t sy_tracks_check_detection(const sy_detection_t *d, float t_s)
         d->t_s > t_s) {
         return SY_ERR_RANGE;
     }
-    if (d->has_velocity && !(sy_tracks_norm3(d->velocity_mps) <= SY_TRACK_SPEED_MAX_MPS)) {
+    if (d->has_velocity && !(sy_tracks_norm3(d->velocity_m_s) <= SY_TRACK_SPEED_MAX_MPS)) {
         return SY_ERR_RANGE;
     }
     return SY_OK;
@@ -128,12 +128,12 @@ static void sy_tracks_kalman_start(const sy_tracks_params_t *p, sy_track_t *tr,
                                    const sy_detection_t *d)
 {
     const float r = p->meas_std_m * p->meas_std_m;
-    const float vv = d->has_velocity ? r : p->max_speed_mps * p->max_speed_mps;
+    const float vv = d->has_velocity ? r : p->max_speed_m_s * p->max_speed_m_s;
     int k;
     for (k = 0; k < 3; ++k) {
         tr->position_m[k] = d->position_m[k];
-        tr->velocity_mps[k] = d->has_velocity ? d->velocity_mps[k] : 0.0f;
-        tr->accel_mps2[k] = 0.0f;
+        tr->velocity_m_s[k] = d->has_velocity ? d->velocity_m_s[k] : 0.0f;
+        tr->accel_m_s2[k] = 0.0f;
         tr->var_pos_m2[k] = r;
         tr->cov_pos_vel_m2_s[k] = 0.0f;
         tr->var_vel_m2_s2[k] = vv;
@@ -146,13 +146,13 @@ static void sy_tracks_kalman_update(const sy_tracks_params_t *p, sy_track_t *tr,
                                     const sy_detection_t *d, float dt)
 {
     const float r = p->meas_std_m * p->meas_std_m;
-    const float a2 = p->accel_std_mps2 * p->accel_std_mps2;
+    const float a2 = p->accel_std_m_s2 * p->accel_std_m_s2;
     const float dt2 = dt * dt;
     float xp[3], e[3], pp[3], pv[3], vv[3];
     float nis = 0.0f;
     int k;
     for (k = 0; k < 3; ++k) {
-        xp[k] = tr->position_m[k] + tr->velocity_mps[k] * dt;
+        xp[k] = tr->position_m[k] + tr->velocity_m_s[k] * dt;
         e[k] = d->position_m[k] - xp[k];
         pp[k] = tr->var_pos_m2[k] + 2.0f * dt * tr->cov_pos_vel_m2_s[k] +
                 dt2 * tr->var_vel_m2_s2[k] + 0.25f * a2 * dt2 * dt2;
@@ -163,7 +163,7 @@ static void sy_tracks_kalman_update(const sy_tracks_params_t *p, sy_track_t *tr,
     if (dt > 0.0f && !(nis <= p->gate_nis)) {
         /* a manoeuvre: restart from the last two detections */
         for (k = 0; k < 3; ++k) {
-            tr->velocity_mps[k] = (d->position_m[k] - tr->last_meas_m[k]) / dt;
+            tr->velocity_m_s[k] = (d->position_m[k] - tr->last_meas_m[k]) / dt;
             tr->position_m[k] = d->position_m[k];
             tr->var_pos_m2[k] = r;
             tr->cov_pos_vel_m2_s[k] = r / dt;
@@ -180,7 +180,7 @@ static void sy_tracks_kalman_update(const sy_tracks_params_t *p, sy_track_t *tr,
         const float kv = pv[k] / s;
         float npp, nvv, npv, lim;
         tr->position_m[k] = xp[k] + kp * e[k];
-        tr->velocity_mps[k] += kv * e[k];
+        tr->velocity_m_s[k] += kv * e[k];
         /* 1 - K_p as r / s: no cancellation when pp >> r (a new track) */
         nvv = vv[k] - kv * pv[k];
         npv = pv[k] * (r / s);
@@ -227,15 +227,15 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
     } else if (is_new) {
         for (k = 0; k < 3; ++k) {
             tr->position_m[k] = d->position_m[k];
-            tr->velocity_mps[k] = d->has_velocity ? d->velocity_mps[k] : 0.0f;
-            tr->accel_mps2[k] = 0.0f;
+            tr->velocity_m_s[k] = d->has_velocity ? d->velocity_m_s[k] : 0.0f;
+            tr->accel_m_s2[k] = 0.0f;
         }
         tr->has_velocity = d->has_velocity ? 1 : 0;
         tr->sightings = 1;
     } else if (d->has_velocity) {
         for (k = 0; k < 3; ++k) {
             tr->position_m[k] = d->position_m[k];
-            tr->velocity_mps[k] = d->velocity_mps[k];
+            tr->velocity_m_s[k] = d->velocity_m_s[k];
         }
         tr->has_velocity = 1;
         if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
@@ -249,7 +249,7 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
             }
         } else if (!tr->has_velocity) {
             for (k = 0; k < 3; ++k) {
-                tr->velocity_mps[k] = (d->position_m[k] - tr->position_m[k]) / dt;
+                tr->velocity_m_s[k] = (d->position_m[k] - tr->position_m[k]) / dt;
                 tr->position_m[k] = d->position_m[k];
             }
             tr->has_velocity = 1;
@@ -259,25 +259,25 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
         } else {
             float gv = p->gain_vel / dt;
             for (k = 0; k < 3; ++k) {
-                float xp = tr->position_m[k] + tr->velocity_mps[k] * dt;
+                float xp = tr->position_m[k] + tr->velocity_m_s[k] * dt;
                 float e = d->position_m[k] - xp;
                 tr->position_m[k] = xp + p->gain_pos * e;
-                tr->velocity_mps[k] += gv * e;
+                tr->velocity_m_s[k] += gv * e;
             }
             if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
                 tr->sightings++;
             }
         }
     }
-    speed = sy_tracks_norm3(tr->velocity_mps);
-    if (!(speed <= p->max_speed_mps)) {
+    speed = sy_tracks_norm3(tr->velocity_m_s);
+    if (!(speed <= p->max_speed_m_s)) {
         /* speed > cap, or the division overflowed: scale (or zero) the velocity */
-        float s = isfinite(speed) ? p->max_speed_mps / speed : 0.0f;
+        float s = isfinite(speed) ? p->max_speed_m_s / speed : 0.0f;
         for (k = 0; k < 3; ++k) {
-            tr->velocity_mps[k] = isfinite(tr->velocity_mps[k]) ? tr->velocity_mps[k] * s : 0.0f;
+            tr->velocity_m_s[k] = isfinite(tr->velocity_m_s[k]) ? tr->velocity_m_s[k] * s : 0.0f;
         }
         /* a velocity kept at the cap may sit a few ulps above it: not a new clamp */
-        if (!(speed <= p->max_speed_mps * (1.0f + 8.0f * SY_EPS))) {
+        if (!(speed <= p->max_speed_m_s * (1.0f + 8.0f * SY_EPS))) {
             st = SY_CLAMPED;
         }
     }
@@ -376,7 +376,7 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
     }
     timeout_s = tracks->params.timeout_s;
     quarter_a2 = tracks->params.filter == SY_TRACK_FILTER_KALMAN
-                     ? 0.25f * tracks->params.accel_std_mps2 * tracks->params.accel_std_mps2
+                     ? 0.25f * tracks->params.accel_std_m_s2 * tracks->params.accel_std_m_s2
                      : 0.0f;
     /* cheap corruption guard (sy_tracks_check is the full one): finite estimates. The
      * sum of the seven values the prediction reads is finite iff each is (a consistent
@@ -386,7 +386,7 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
     for (i = 0; i < SY_MAX_OBSTACLES; ++i) {
         const sy_track_t *tr = &tracks->track[i];
         if (tr->valid) {
-            const float *p = tr->position_m, *v = tr->velocity_mps;
+            const float *p = tr->position_m, *v = tr->velocity_m_s;
             const float z = tr->radius_m + p[0] + p[1] + p[2] + v[0] + v[1] + v[2];
             if (z - z != 0.0f || !sy_tracks_time_ok(tr->last_seen_s)) {
                 return SY_ERR_RANGE;
@@ -416,14 +416,14 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
              * its variance is 0. The floor keeps rounding's tiny negatives out and lets a
              * NaN (a corrupt covariance) through, for the controller's input check. */
             const float p0 = tr->position_m[0], p1 = tr->position_m[1], p2 = tr->position_m[2];
-            const float v0 = tr->velocity_mps[0], v1 = tr->velocity_mps[1],
-                        v2 = tr->velocity_mps[2];
+            const float v0 = tr->velocity_m_s[0], v1 = tr->velocity_m_s[1],
+                        v2 = tr->velocity_m_s[2];
             const float var =
                 tr->var_pos_m2[0] + tau * (2.0f * tr->cov_pos_vel_m2_s[0] +
                                            tau * (tr->var_vel_m2_s2[0] + quarter_a2 * tau * tau));
             const float radius = tr->radius_m;
             const int id = tr->id;
-            float *op = out->position_m[n], *ov = out->velocity_mps[n], *oa = out->accel_mps2[n];
+            float *op = out->position_m[n], *ov = out->velocity_m_s[n], *oa = out->accel_m_s2[n];
             op[0] = p0 + v0 * tau;
             op[1] = p1 + v1 * tau;
             op[2] = p2 + v2 * tau;
@@ -513,10 +513,10 @@ int sy_tracks_check(const sy_tracks_t *tracks)
             }
         }
         if (tr->id < 0 || tr->id > SY_TRACK_ID_MAX || !sy_tracks_finite3(tr->position_m) ||
-            !sy_tracks_finite3(tr->velocity_mps) || !sy_tracks_finite3(tr->accel_mps2) ||
+            !sy_tracks_finite3(tr->velocity_m_s) || !sy_tracks_finite3(tr->accel_m_s2) ||
             !sy_tracks_within3(tr->position_m, SY_DISTANCE_MAX_M) ||
-            !(sy_tracks_norm3(tr->velocity_mps) <=
-              tracks->params.max_speed_mps * (1.0f + 8.0f * SY_EPS)) ||
+            !(sy_tracks_norm3(tr->velocity_m_s) <=
+              tracks->params.max_speed_m_s * (1.0f + 8.0f * SY_EPS)) ||
             !(tr->radius_m >= 0.0f && tr->radius_m <= SY_DISTANCE_MAX_M) ||
             !sy_tracks_time_ok(tr->last_seen_s)) {
             return 0;

@@ -60,7 +60,7 @@ class ControllerCase:
     v_d_m_s: tuple[float, ...]
     a_d_m_s2: tuple[float, ...]
     position_m: np.ndarray  # (N, 3)
-    velocity_mps: np.ndarray  # (N, 3)
+    velocity_m_s: np.ndarray  # (N, 3)
     radius_m: np.ndarray  # (N,)
     tau_s: np.ndarray  # (N,)
     yaw_d_rad: float = 0.0
@@ -139,7 +139,7 @@ def random_case(
         v_d_m_s=_f32(v_d),
         a_d_m_s2=_f32(a_d),
         position_m=pos.astype(f32).reshape(n, 3),
-        velocity_mps=vel.astype(f32).reshape(n, 3),
+        velocity_m_s=vel.astype(f32).reshape(n, 3),
         radius_m=radius.astype(f32),
         tau_s=rng.uniform(0.0, 0.5, n).astype(f32),
         yaw_d_rad=float(f32(yaw)),
@@ -155,7 +155,7 @@ def _pack(case: ControllerCase) -> bytes:
     tau = np.zeros(_K, np.float32)
     pos[:n], vel[:n], rad[:n], tau[:n] = (
         case.position_m,
-        case.velocity_mps,
+        case.velocity_m_s,
         case.radius_m,
         case.tau_s,
     )
@@ -251,8 +251,8 @@ def host_step(case: ControllerCase) -> tuple[ControllerResult, bytes]:
     for k in range(case.count):
         o.id[k] = k
         o.position_m[k] = [float(x) for x in case.position_m[k]]
-        o.velocity_mps[k] = [float(x) for x in case.velocity_mps[k]]
-        o.accel_mps2[k] = [0.0, 0.0, 0.0]
+        o.velocity_m_s[k] = [float(x) for x in case.velocity_m_s[k]]
+        o.accel_m_s2[k] = [0.0, 0.0, 0.0]
         o.radius_m[k] = float(case.radius_m[k])
         o.tau_s[k] = float(case.tau_s[k])
     work = ffi.new("sy_controller_work_t *")

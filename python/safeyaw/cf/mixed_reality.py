@@ -123,7 +123,7 @@ def stream_obstacles(
                     position_m=tuple(float(v) for v in det.position_m),
                     radius_m=float(obstacles.radius_m),
                     age_s=age,
-                    velocity_mps=velocity,
+                    velocity_m_s=velocity,
                 )
                 stats.sent[i] = stats.sent.get(i, 0) + 1
             _drain(channel, stats)

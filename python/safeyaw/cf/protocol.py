@@ -198,7 +198,7 @@ class Detection:
         [0, 65.535], 1 mm steps.
     age_s : float, s
         Observation to sending, [0, 6.5535], 0.1 ms steps.
-    velocity_mps : (3,) tuple of float, m/s, optional
+    velocity_m_s : (3,) tuple of float, m/s, optional
         Measured velocity, each in [-32.767, 32.767], 1 mm/s steps; None: the app
         estimates it.
     """
@@ -208,7 +208,7 @@ class Detection:
     position_m: tuple[float, float, float]
     radius_m: float
     age_s: float = 0.0
-    velocity_mps: tuple[float, float, float] | None = None
+    velocity_m_s: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -365,11 +365,11 @@ def encode(msg: Message) -> bytes:
         pos = tuple(_f32(v, "position_m") for v in _vec3("position_m", msg.position_m))
         ident = _int("id", msg.id, 0, 65535)
         vel: tuple[int, ...]
-        if msg.velocity_mps is None:
+        if msg.velocity_m_s is None:
             vel, flags = (0, 0, 0), 0
         else:
-            v3 = _vec3("velocity_mps", msg.velocity_mps)
-            vel = tuple(quantise("velocity_mps", v, 1000.0, -32767, 32767) for v in v3)
+            v3 = _vec3("velocity_m_s", msg.velocity_m_s)
+            vel = tuple(quantise("velocity_m_s", v, 1000.0, -32767, 32767) for v in v3)
             flags = 1
         radius = quantise("radius_m", msg.radius_m, 1000.0, 0, 65535)
         age = quantise("age_s", msg.age_s, 10000.0, 0, 65535)
@@ -488,7 +488,7 @@ def decode(packet: bytes) -> Message:
             position_m=(x, y, z),
             radius_m=_f32(radius / 1000.0),
             age_s=_f32(age / 10000.0),
-            velocity_mps=velocity,  # type: ignore[arg-type]
+            velocity_m_s=velocity,  # type: ignore[arg-type]
         )
     if kind == T_REMOVE:
         return Remove(seq=seq, id=_REMOVE.unpack(data)[3])

@@ -140,8 +140,8 @@ def _input_to_c(
         for k in range(obstacles.count):
             o.id[k] = k
             o.position_m[k] = obstacles.position_m[k].tolist()
-            o.velocity_mps[k] = obstacles.velocity_mps[k].tolist()
-            o.accel_mps2[k] = obstacles.accel_mps2[k].tolist()  # type: ignore[index]
+            o.velocity_m_s[k] = obstacles.velocity_m_s[k].tolist()
+            o.accel_m_s2[k] = obstacles.accel_m_s2[k].tolist()  # type: ignore[index]
             o.radius_m[k] = float(obstacles.radius_m[k])
             o.tau_s[k] = float(obstacles.tau_s[k])
             o.position_var_m2[k] = float(obstacles.position_var_m2[k])  # type: ignore[index]

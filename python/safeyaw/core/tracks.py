@@ -11,7 +11,7 @@ The filter, the prediction and the timeout are documented in
   points, ``v = (z - x) / dt``;
 - later ones run an alpha-beta filter, ``x_p = x + v dt``, ``e = z - x_p``,
   ``x = x_p + gain_pos e``, ``v += gain_vel e / dt``;
-- the speed is capped at ``max_speed_mps`` (status ``CLAMPED``);
+- the speed is capped at ``max_speed_m_s`` (status ``CLAMPED``);
 - prediction at ``t``: ``tau = t - last_seen``, ``x + v tau``, ``v``; tracks with
   ``tau > timeout_s`` are left out and freed at the next update.
 
@@ -83,12 +83,12 @@ class TracksParams:
         Alpha-beta velocity gain, in [0, 4 - 2 gain_pos) (the stable range).
     min_dt_s : float, s
         Sightings closer than this do not update the velocity, in [0, 1].
-    max_speed_mps : float, m/s
+    max_speed_m_s : float, m/s
         Cap of the estimated speed, in [1e-3, 1e3]; with the Kalman filter also the velocity
         std of a new track and of a re-opened one (any speed up to the cap).
     filter : {"alpha-beta", "kalman"}
         The velocity estimator.
-    accel_std_mps2 : float, m/s^2
+    accel_std_m_s2 : float, m/s^2
         Kalman: std of the obstacles' acceleration between manoeuvres, in [0, 1e3].
     meas_std_m : float, m
         Kalman: std of a detected position, in [1e-4, 1].
@@ -101,14 +101,14 @@ class TracksParams:
     gain_pos: float = 0.7
     gain_vel: float = 0.35
     min_dt_s: float = 1.0e-3
-    max_speed_mps: float = 10.0
+    max_speed_m_s: float = 10.0
     filter: str = "kalman"
-    accel_std_mps2: float = 0.25
+    accel_std_m_s2: float = 0.25
     meas_std_m: float = 0.02
     gate_nis: float = 11.34
 
     _FLOATS = (
-        "timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_mps", "accel_std_mps2",
+        "timeout_s", "gain_pos", "gain_vel", "min_dt_s", "max_speed_m_s", "accel_std_m_s2",
         "meas_std_m", "gate_nis",
     )  # fmt: skip
 
@@ -128,15 +128,15 @@ class TracksParams:
             )
         if not 0.0 <= self.min_dt_s <= 1.0:
             raise ValueError(f"min_dt_s must be in [0, 1] s, got {self.min_dt_s}")
-        if not SPEED_MIN_MPS <= self.max_speed_mps <= SPEED_MAX_MPS:
+        if not SPEED_MIN_MPS <= self.max_speed_m_s <= SPEED_MAX_MPS:
             raise ValueError(
-                f"max_speed_mps must be in [{SPEED_MIN_MPS:g}, {SPEED_MAX_MPS:g}] m/s, "
-                f"got {self.max_speed_mps}"
+                f"max_speed_m_s must be in [{SPEED_MIN_MPS:g}, {SPEED_MAX_MPS:g}] m/s, "
+                f"got {self.max_speed_m_s}"
             )
-        if not 0.0 <= self.accel_std_mps2 <= ACCEL_MAX_MPS2:
+        if not 0.0 <= self.accel_std_m_s2 <= ACCEL_MAX_MPS2:
             raise ValueError(
-                f"accel_std_mps2 must be in [0, {ACCEL_MAX_MPS2:g}] m/s^2, "
-                f"got {self.accel_std_mps2}"
+                f"accel_std_m_s2 must be in [0, {ACCEL_MAX_MPS2:g}] m/s^2, "
+                f"got {self.accel_std_m_s2}"
             )
         if not MEAS_STD_MIN_M <= self.meas_std_m <= 1.0:
             raise ValueError(
@@ -152,9 +152,9 @@ class TracksParams:
         c.gain_pos = self.gain_pos
         c.gain_vel = self.gain_vel
         c.min_dt_s = self.min_dt_s
-        c.max_speed_mps = self.max_speed_mps
+        c.max_speed_m_s = self.max_speed_m_s
         c.filter = FILTERS[self.filter]
-        c.accel_std_mps2 = self.accel_std_mps2
+        c.accel_std_m_s2 = self.accel_std_m_s2
         c.meas_std_m = self.meas_std_m
         c.gate_nis = self.gate_nis
         return c
@@ -164,16 +164,16 @@ class TracksParams:
 class Track:
     """One live slot of the table (a snapshot).
 
-    Attributes: ``id``; ``position_m`` (3,) m at ``last_seen_s``; ``velocity_mps`` (3,) m/s;
-    ``accel_mps2`` (3,) m/s^2 (0 in this version); ``radius_m``; ``last_seen_s``, s;
+    Attributes: ``id``; ``position_m`` (3,) m at ``last_seen_s``; ``velocity_m_s`` (3,) m/s;
+    ``accel_m_s2`` (3,) m/s^2 (0 in this version); ``radius_m``; ``last_seen_s``, s;
     ``sightings``; ``has_velocity``; ``slot``; Kalman: ``var_pos_m2``,
     ``cov_pos_vel_m2_s``, ``var_vel_m2_s2`` (3,) per axis and ``manoeuvres``.
     """
 
     id: int
     position_m: np.ndarray
-    velocity_mps: np.ndarray
-    accel_mps2: np.ndarray
+    velocity_m_s: np.ndarray
+    accel_m_s2: np.ndarray
     radius_m: float
     last_seen_s: float
     sightings: int
@@ -194,8 +194,8 @@ class ObstacleSet:
     id : (N,) ndarray of int
     position_m : (N, 3) ndarray, m
         Predicted centres r_c = x + v tau.
-    velocity_mps : (N, 3) ndarray, m/s
-    accel_mps2 : (N, 3) ndarray, m/s^2
+    velocity_m_s : (N, 3) ndarray, m/s
+    accel_m_s2 : (N, 3) ndarray, m/s^2
         Zero in this version (constant-velocity model).
     radius_m : (N,) ndarray, m
     tau_s : (N,) ndarray, s
@@ -208,8 +208,8 @@ class ObstacleSet:
 
     id: np.ndarray
     position_m: np.ndarray
-    velocity_mps: np.ndarray
-    accel_mps2: np.ndarray
+    velocity_m_s: np.ndarray
+    accel_m_s2: np.ndarray
     radius_m: np.ndarray
     tau_s: np.ndarray
     status: Status
@@ -237,8 +237,8 @@ def _set_from_c(out: object, status: Status) -> ObstacleSet:
     return ObstacleSet(
         id=np.array([out.id[i] for i in range(n)], dtype=int),  # type: ignore[attr-defined]
         position_m=mat(out.position_m),  # type: ignore[attr-defined]
-        velocity_mps=mat(out.velocity_mps),  # type: ignore[attr-defined]
-        accel_mps2=mat(out.accel_mps2),  # type: ignore[attr-defined]
+        velocity_m_s=mat(out.velocity_m_s),  # type: ignore[attr-defined]
+        accel_m_s2=mat(out.accel_m_s2),  # type: ignore[attr-defined]
         radius_m=np.array([out.radius_m[i] for i in range(n)], dtype=float),  # type: ignore[attr-defined]
         tau_s=np.array([out.tau_s[i] for i in range(n)], dtype=float),  # type: ignore[attr-defined]
         status=status,
@@ -286,7 +286,7 @@ class Tracks:
         position_m: object,
         radius_m: float,
         t_s: float,
-        velocity_mps: object | None = None,
+        velocity_m_s: object | None = None,
         now_s: float | None = None,
     ) -> Status:
         """Feed one detection (``sy_tracks_update``).
@@ -301,7 +301,7 @@ class Tracks:
             Obstacle radius, in [0, 1e3].
         t_s : float, s
             Time of the observation, in [0, now_s].
-        velocity_mps : (3,) array_like, m/s, optional
+        velocity_m_s : (3,) array_like, m/s, optional
             Measured velocity; estimated by the filter when omitted.
         now_s : float, s, optional
             Update time (monotonic across updates); defaults to ``t_s``.
@@ -309,7 +309,7 @@ class Tracks:
         Returns
         -------
         Status
-            ``OK`` or ``CLAMPED`` (estimated speed capped at ``max_speed_mps``).
+            ``OK`` or ``CLAMPED`` (estimated speed capped at ``max_speed_m_s``).
 
         Raises
         ------
@@ -325,8 +325,8 @@ class Tracks:
         d.position_m = [float(x) for x in _vec3("position_m", position_m)]
         d.radius_m = _finite("radius_m", radius_m)
         d.t_s = _finite("t_s", t_s)
-        if velocity_mps is not None:
-            d.velocity_mps = [float(x) for x in _vec3("velocity_mps", velocity_mps)]
+        if velocity_m_s is not None:
+            d.velocity_m_s = [float(x) for x in _vec3("velocity_m_s", velocity_m_s)]
             d.has_velocity = 1
         now = d.t_s if now_s is None else _finite("now_s", now_s)
         return check(lib.sy_tracks_update(self._c, d, now), "Tracks.update", f"id {id}")
@@ -365,8 +365,8 @@ class Tracks:
                 Track(
                     id=int(tr.id),
                     position_m=np.array(list(tr.position_m), dtype=float),
-                    velocity_mps=np.array(list(tr.velocity_mps), dtype=float),
-                    accel_mps2=np.array(list(tr.accel_mps2), dtype=float),
+                    velocity_m_s=np.array(list(tr.velocity_m_s), dtype=float),
+                    accel_m_s2=np.array(list(tr.accel_m_s2), dtype=float),
                     radius_m=float(tr.radius_m),
                     last_seen_s=float(tr.last_seen_s),
                     sightings=int(tr.sightings),

@@ -406,16 +406,16 @@ class Obstacles:
     """Predicted obstacles (``sy_obstacle_set_t``); ``safeyaw.core.tracks.ObstacleSet`` has the
     same fields and is accepted wherever this is.
 
-    position_m, velocity_mps, accel_mps2 : (N, 3) m, m/s, m/s^2 (accel defaults to 0);
+    position_m, velocity_m_s, accel_m_s2 : (N, 3) m, m/s, m/s^2 (accel defaults to 0);
     radius_m : (N,) m in [0, 1e3]; tau_s : (N,) s, >= 0; position_var_m2 : (N,) m^2, >= 0,
     the variance of each predicted centre per axis (defaults to 0). N <= 32.
     """
 
     position_m: np.ndarray
-    velocity_mps: np.ndarray
+    velocity_m_s: np.ndarray
     radius_m: np.ndarray
     tau_s: np.ndarray
-    accel_mps2: np.ndarray | None = None
+    accel_m_s2: np.ndarray | None = None
     position_var_m2: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -427,13 +427,13 @@ class Obstacles:
         n = len(pos)
         if n > MAX_OBSTACLES:
             raise ValueError(f"obstacles: at most {MAX_OBSTACLES}, got {n}")
-        acc = np.zeros((n, 3)) if self.accel_mps2 is None else self.accel_mps2
+        acc = np.zeros((n, 3)) if self.accel_m_s2 is None else self.accel_m_s2
         var = np.zeros(n) if self.position_var_m2 is None else self.position_var_m2
         arrays = {
             "position_var_m2": (var, (n,)),
             "position_m": (pos, (n, 3)),
-            "velocity_mps": (self.velocity_mps, (n, 3)),
-            "accel_mps2": (acc, (n, 3)),
+            "velocity_m_s": (self.velocity_m_s, (n, 3)),
+            "accel_m_s2": (acc, (n, 3)),
             "radius_m": (self.radius_m, (n,)),
             "tau_s": (self.tau_s, (n,)),
         }
@@ -470,10 +470,10 @@ class Obstacles:
         try:
             return cls(
                 position_m=obstacles.position_m,  # type: ignore[attr-defined]
-                velocity_mps=obstacles.velocity_mps,  # type: ignore[attr-defined]
+                velocity_m_s=obstacles.velocity_m_s,  # type: ignore[attr-defined]
                 radius_m=obstacles.radius_m,  # type: ignore[attr-defined]
                 tau_s=obstacles.tau_s,  # type: ignore[attr-defined]
-                accel_mps2=getattr(obstacles, "accel_mps2", None),
+                accel_m_s2=getattr(obstacles, "accel_m_s2", None),
                 position_var_m2=getattr(obstacles, "position_var_m2", None),
             )
         except AttributeError as exc:
@@ -679,7 +679,7 @@ def controller_step(
     n = obs.count
     # arrays (never None) once Obstacles.__post_init__ has run
     position_var_m2 = cast(np.ndarray, obs.position_var_m2)
-    accel_mps2 = cast(np.ndarray, obs.accel_mps2)
+    accel_m_s2 = cast(np.ndarray, obs.accel_m_s2)
 
     # 1-3. rows, h at mu_prev, perception input
     rows = []
@@ -693,7 +693,7 @@ def controller_step(
         if params.cbf_sigma_k > 0.0 and position_var_m2[k] > 0.0:
             margin += params.cbf_sigma_k * math.sqrt(position_var_m2[k])
         if params.cbf_reversal:
-            margin += 2.0 * float(np.linalg.norm(obs.velocity_mps[k])) * obs.tau_s[k]
+            margin += 2.0 * float(np.linalg.norm(obs.velocity_m_s[k])) * obs.tau_s[k]
         radius += min(margin, params.cbf_margin_max_m)
         cbf = CbfParams(
             radius_m=radius,
@@ -705,9 +705,9 @@ def controller_step(
             r,
             v,
             obs.position_m[k],
-            obs.velocity_mps[k],
+            obs.velocity_m_s[k],
             cbf,
-            accel_mps2[k],
+            accel_m_s2[k],
             mu=state.mu_prev_m_s2,
         )
         if row.status != Status.OK:

@@ -27,22 +27,22 @@ __all__ = ["KalmanParams", "KalmanTrack"]
 class KalmanParams:
     """The filter's parameters (the C ``sy_tracks_params_t`` fields of the same names).
 
-    accel_std_mps2 [m/s^2] >= 0, meas_std_m [m] > 0, gate_nis > 0, max_speed_mps [m/s] > 0,
+    accel_std_m_s2 [m/s^2] >= 0, meas_std_m [m] > 0, gate_nis > 0, max_speed_m_s [m/s] > 0,
     min_dt_s [s] >= 0 (detections closer in time update without a prediction).
     """
 
-    accel_std_mps2: float = 0.25
+    accel_std_m_s2: float = 0.25
     meas_std_m: float = 0.02
     gate_nis: float = 11.34
-    max_speed_mps: float = 10.0
+    max_speed_m_s: float = 10.0
     min_dt_s: float = 1e-3
 
     def __post_init__(self) -> None:
         checks = {
-            "accel_std_mps2": self.accel_std_mps2 >= 0.0,
+            "accel_std_m_s2": self.accel_std_m_s2 >= 0.0,
             "meas_std_m": self.meas_std_m > 0.0,
             "gate_nis": self.gate_nis > 0.0,
-            "max_speed_mps": self.max_speed_mps > 0.0,
+            "max_speed_m_s": self.max_speed_m_s > 0.0,
             "min_dt_s": self.min_dt_s >= 0.0,
         }
         for name, ok in checks.items():
@@ -73,7 +73,7 @@ class KalmanTrack:
         z = np.asarray(z, dtype=float)
         self.x = np.zeros((3, 2))
         self.x[:, 0] = z
-        vv = r if velocity is not None else self.params.max_speed_mps**2
+        vv = r if velocity is not None else self.params.max_speed_m_s**2
         if velocity is not None:
             self.x[:, 1] = np.asarray(velocity, dtype=float)
         self.P = np.array([np.diag([r, vv]) for _ in range(3)])
@@ -82,7 +82,7 @@ class KalmanTrack:
 
     def _propagate(self, P0: np.ndarray, dt: float) -> np.ndarray:
         f = np.array([[1.0, dt], [0.0, 1.0]])
-        a2 = self.params.accel_std_mps2**2
+        a2 = self.params.accel_std_m_s2**2
         q = a2 * np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt**2]])
         out: np.ndarray = f @ P0 @ f.T + q
         return out

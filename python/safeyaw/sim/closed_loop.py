@@ -386,7 +386,7 @@ class _CoreStepper:
         return _obstacle_arrays(
             list(obs.id[0:n]),
             np.frombuffer(ffi.buffer(obs.position_m), dtype=np.float32)[: 3 * n],
-            np.frombuffer(ffi.buffer(obs.velocity_mps), dtype=np.float32)[: 3 * n],
+            np.frombuffer(ffi.buffer(obs.velocity_m_s), dtype=np.float32)[: 3 * n],
             np.frombuffer(ffi.buffer(obs.tau_s), dtype=np.float32)[:n],
         )
 
@@ -446,7 +446,7 @@ class _ReferenceStepper:
     def tracks_input(self) -> tuple[np.ndarray, ...]:
         """As :meth:`_CoreStepper.tracks_input` (float32 values, from the C tracks)."""
         o = self._obs
-        return _obstacle_arrays(o.id, o.position_m, o.velocity_mps, o.tau_s)
+        return _obstacle_arrays(o.id, o.position_m, o.velocity_m_s, o.tau_s)
 
 
 # ------------------------------------------------------------------ the flight

@@ -544,7 +544,7 @@ class TracksConfig(_Section):
 
     filter : {"alpha-beta", "kalman"}
         The tracks' velocity estimator (``tracks.h``; ``docs/tracks.md``).
-    accel_std_mps2 : float, m/s^2
+    accel_std_m_s2 : float, m/s^2
         Kalman: the obstacles' acceleration the constant-velocity model follows as noise,
         in [0, 1e3]. 0.25 m/s^2: the slow speed changes of a steadily moving obstacle (a
         walking person's pace drifting by 0.5 m/s over 2 s); anything faster, a bounce
@@ -564,7 +564,7 @@ class TracksConfig(_Section):
 
     timeout_s: float = 3.0
     filter: str = "kalman"
-    accel_std_mps2: float = 0.25
+    accel_std_m_s2: float = 0.25
     meas_std_m: float = 0.02
     gate_nis: float = 11.34
 
@@ -572,7 +572,7 @@ class TracksConfig(_Section):
     _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
         "timeout_s": ("num", 0.0, 1e4, OPEN_LO),
         "filter": ("choice", ("alpha-beta", "kalman")),
-        "accel_std_mps2": ("num", 0.0, 1e3),
+        "accel_std_m_s2": ("num", 0.0, 1e3),
         "meas_std_m": ("num", 1e-4, 1.0),
         "gate_nis": ("num", 0.0, 1e6, OPEN_LO),
     }
@@ -582,7 +582,7 @@ class TracksConfig(_Section):
         from safeyaw.core.tracks import TracksParams
 
         return TracksParams(
-            timeout_s=self.timeout_s, filter=self.filter, accel_std_mps2=self.accel_std_mps2,
+            timeout_s=self.timeout_s, filter=self.filter, accel_std_m_s2=self.accel_std_m_s2,
             meas_std_m=self.meas_std_m, gate_nis=self.gate_nis,
         )  # fmt: skip
 

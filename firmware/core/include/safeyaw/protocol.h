@@ -123,9 +123,9 @@ typedef enum {
 
 typedef struct {
     int id;                /* obstacle id, [0, 65535] [-] */
-    int has_velocity;      /* 1: velocity_mps is measured, 0: estimated by the tracks [-] */
+    int has_velocity;      /* 1: velocity_m_s is measured, 0: estimated by the tracks [-] */
     float position_m[3];   /* centre, world frame, finite [m] */
-    float velocity_mps[3]; /* velocity, |each| <= 32.767, 1 mm/s steps (0 if not valid) [m/s] */
+    float velocity_m_s[3]; /* velocity, |each| <= 32.767, 1 mm/s steps (0 if not valid) [m/s] */
     float radius_m;        /* radius, [0, 65.535], 1 mm steps [m] */
     float age_s;           /* observation to sending, [0, 6.5535], 0.1 ms steps [s] */
 } sy_msg_detection_t;

@@ -23,16 +23,16 @@
  *     velocity yet (two-point start): v = (z - x) / dt, x = z.
  *  5. otherwise alpha-beta: x_p = x + v dt, e = z - x_p,
  *       x = x_p + gain_pos e, v = v + (gain_vel / dt) e.
- *  Afterwards |v| (3-D norm) is capped at max_speed_mps by scaling
- *  (status SY_CLAMPED if |v| exceeded max_speed_mps (1 + 8 FLT_EPSILON), so a
+ *  Afterwards |v| (3-D norm) is capped at max_speed_m_s by scaling
+ *  (status SY_CLAMPED if |v| exceeded max_speed_m_s (1 + 8 FLT_EPSILON), so a
  *  velocity kept at the cap is not reported again), and each position component is clamped to
  *  [-SY_DISTANCE_MAX_M, SY_DISTANCE_MAX_M] (no status: only the filter's
  *  overshoot can reach past it). The radius is the latest detection's.
  *
  * Kalman (constant velocity with white acceleration noise, one filter per axis
  * on [x, v] with covariance P = [[pp, pv], [pv, vv]]; derivation in
- * docs/tracks.md; sigma_a = accel_std_mps2, R = meas_std_m^2, V =
- * max_speed_mps^2):
+ * docs/tracks.md; sigma_a = accel_std_m_s2, R = meas_std_m^2, V =
+ * max_speed_m_s^2):
  *  1. first sighting: x = z, pp = R, pv = 0; v = measured velocity with vv = R
  *     (1/s^2) if supplied, else v = 0 with vv = V (any speed up to the cap).
  *  2. a detection with a measured velocity: x = z, v = v_z, P as in 1.
@@ -52,7 +52,7 @@
  *  The speed cap and the position clamp are those of the alpha-beta filter.
  *
  * Acceleration: this version estimates none (constant-velocity model, as the
- * paper's obstacles); accel_mps2 is 0 in the tracks and the prediction reports
+ * paper's obstacles); accel_m_s2 is 0 in the tracks and the prediction reports
  * 0, which the controller takes as such.
  *
  * Prediction at time t (sy_tracks_predict): tau = t - last_seen,
@@ -81,14 +81,14 @@
 
 #define SY_TRACK_ID_MAX         65535  /* ids are 16-bit on the app channel */
 #define SY_TRACK_TIME_MAX_S     1.0e6f /* largest time accepted [s] (about 11.6 days) */
-#define SY_TRACK_SPEED_MAX_MPS  1e3f   /* largest measured speed or max_speed_mps accepted [m/s] */
+#define SY_TRACK_SPEED_MAX_MPS  1e3f   /* largest measured speed or max_speed_m_s accepted [m/s] */
 #define SY_TRACK_TIMEOUT_MAX_S  1e4f   /* largest timeout_s accepted [s] */
-#define SY_TRACK_SPEED_MIN_MPS  1e-3f  /* smallest max_speed_mps accepted [m/s] */
+#define SY_TRACK_SPEED_MIN_MPS  1e-3f  /* smallest max_speed_m_s accepted [m/s] */
 #define SY_TRACK_MEAS_STD_MIN_M 1e-4f  /* smallest meas_std_m accepted (R >= 1e-8 m^2) [m] */
 #define SY_TRACK_KALMAN_MIN_DT_S                                                                   \
     1e-4f                            /* Kalman: shorter intervals update without a                 \
                                         prediction, whatever min_dt_s [s] */
-#define SY_TRACK_ACCEL_MAX_MPS2 1e3f /* largest accel_std_mps2 accepted [m/s^2] */
+#define SY_TRACK_ACCEL_MAX_MPS2 1e3f /* largest accel_std_m_s2 accepted [m/s^2] */
 #define SY_TRACK_GATE_MAX       1e6f /* largest gate_nis accepted [-] */
 
 /* SY_CDEF_BEGIN */
@@ -103,10 +103,10 @@ typedef struct {
     float gain_pos;       /* alpha-beta position gain, (0, 1] [-] */
     float gain_vel;       /* alpha-beta velocity gain, [0, 4 - 2 gain_pos) (stable) [-] */
     float min_dt_s;       /* sightings closer than this do not update the velocity, [0, 1] [s] */
-    float max_speed_mps;  /* cap of the estimated speed |v|, [SY_TRACK_SPEED_MIN_MPS,
+    float max_speed_m_s;  /* cap of the estimated speed |v|, [SY_TRACK_SPEED_MIN_MPS,
                              SY_TRACK_SPEED_MAX_MPS] [m/s] */
     int filter;           /* sy_track_filter_t */
-    float accel_std_mps2; /* Kalman: std of the obstacles' acceleration (process noise),
+    float accel_std_m_s2; /* Kalman: std of the obstacles' acceleration (process noise),
                              [0, SY_TRACK_ACCEL_MAX_MPS2] [m/s^2] */
     float meas_std_m;     /* Kalman: std of a detected position, [SY_TRACK_MEAS_STD_MIN_M, 1]
                              [m] */
@@ -117,9 +117,9 @@ typedef struct {
 typedef struct {
     int id;                /* obstacle id, [0, SY_TRACK_ID_MAX] [-] */
     float position_m[3];   /* measured centre, |each| <= SY_DISTANCE_MAX_M [m] */
-    float velocity_mps[3]; /* measured velocity, used iff has_velocity != 0, |v| <=
+    float velocity_m_s[3]; /* measured velocity, used iff has_velocity != 0, |v| <=
                               SY_TRACK_SPEED_MAX_MPS [m/s] */
-    int has_velocity;      /* 0: velocity_mps ignored and estimated by the filter [-] */
+    int has_velocity;      /* 0: velocity_m_s ignored and estimated by the filter [-] */
     float radius_m;        /* obstacle radius, [0, SY_DISTANCE_MAX_M] [m] */
     float t_s;             /* time of the observation, [0, update time] [s] */
 } sy_detection_t;
@@ -128,10 +128,10 @@ typedef struct {
     int valid;             /* 1: slot in use, 0: free [-] */
     int id;                /* obstacle id, [0, SY_TRACK_ID_MAX] [-] */
     int sightings;         /* detections that built the velocity estimate (saturates at 1000) [-] */
-    int has_velocity;      /* 1: velocity_mps is an estimate or a measurement, 0: still 0 [-] */
+    int has_velocity;      /* 1: velocity_m_s is an estimate or a measurement, 0: still 0 [-] */
     float position_m[3];   /* position estimate at last_seen_s [m] */
-    float velocity_mps[3]; /* velocity estimate [m/s] */
-    float accel_mps2[3];   /* acceleration estimate, 0 in this version [m/s^2] */
+    float velocity_m_s[3]; /* velocity estimate [m/s] */
+    float accel_m_s2[3];   /* acceleration estimate, 0 in this version [m/s^2] */
     float radius_m;        /* latest detected radius [m] */
     float last_seen_s;     /* time of the latest detection [s] */
     float var_pos_m2[3];   /* Kalman: pp per axis, position variance at last_seen_s [m^2] */
@@ -155,8 +155,8 @@ typedef struct {
     int count;                               /* obstacles, [0, SY_MAX_OBSTACLES] [-] */
     int id[SY_MAX_OBSTACLES];                /* track ids [-] */
     float position_m[SY_MAX_OBSTACLES][3];   /* predicted centre r_c [m] */
-    float velocity_mps[SY_MAX_OBSTACLES][3]; /* predicted velocity v_c [m/s] */
-    float accel_mps2[SY_MAX_OBSTACLES][3];   /* acceleration a_c (0 in this version) [m/s^2] */
+    float velocity_m_s[SY_MAX_OBSTACLES][3]; /* predicted velocity v_c [m/s] */
+    float accel_m_s2[SY_MAX_OBSTACLES][3];   /* acceleration a_c (0 in this version) [m/s^2] */
     float radius_m[SY_MAX_OBSTACLES];        /* obstacle radius [m] */
     float tau_s[SY_MAX_OBSTACLES]; /* tau_k: time since last seen, >= 0 (eq. Dissipation) [s] */
     float position_var_m2[SY_MAX_OBSTACLES]; /* variance of the predicted centre per axis
