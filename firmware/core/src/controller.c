@@ -18,6 +18,8 @@
 #include "safeyaw/vec3.h"
 #include "trig_table.h"
 
+_Static_assert(sizeof(sy_controller_work_t) <= SY_CONTROLLER_WORK_BUDGET_BYTES,
+               "sy_controller_work_t outgrew its budget (controller.h)");
 _Static_assert(SY_TRIG_TABLE_SIZE % SY_EXPLORE_BEARINGS == 0,
                "exploration bearings must fall on the trig table");
 

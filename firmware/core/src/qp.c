@@ -1,5 +1,22 @@
 /* CLF-CBF-QP (eq. QPFilter): dual active-set solver on the least-distance
- * form, with the two-phase fallback documented in safeyaw/qp.h. */
+ * form, with the two-phase fallback documented in safeyaw/qp.h.
+ *
+ * Speed (exact up to rounding, the optimum does not depend on them): 1/|A_k|
+ * and the unit slack c_k = (b_k - A_k . mu_d)/|A_k| are computed once per
+ * solve, in the validation loop (rows of unit length to SY_QP_UNIT_TOL, as from
+ * sy_cbf_row, keep their scale: the same row); every phase's CBF rows are an
+ * affine map of them (no per-row setup per phase), and a row's unit LDP row
+ * is formed only when it enters the working set; the first pass of the direct
+ * solve (u = 0, equal weights) takes the row of least c_k from that loop; a
+ * CBF row whose c_k exceeds the largest value its unit row can take at u is
+ * skipped unevaluated (far obstacles cost one compare per pass); y = R^-T d_W
+ * and u = Q y are updated column by column; the fallback phases start from
+ * the previous phase's working set (rows with negative multipliers leave at
+ * the first pass): phase 1 with the row of the Farkas certificate added,
+ * phase 2 from phase 1's CBF rows only (its box corner rows, dependent in the
+ * (mu, delta) space, are re-added as violated) and with the CLF row when mu1
+ * violates it (delta > 0 near mu1).
+ */
 #include "safeyaw/qp.h"
 
 #include <math.h>
@@ -7,6 +24,9 @@
 #include <string.h>
 
 #include "compiler.h"
+
+_Static_assert(sizeof(sy_qp_work_t) <= SY_QP_WORK_BUDGET_BYTES,
+               "sy_qp_work_t outgrew its budget (qp.h)");
 
 /* Row layout of the LDP, for N CBF rows. */
 #define ROW_CLF(n)      (n)

@@ -201,6 +201,9 @@ typedef struct {
     sy_obstacle_set_t obstacles; /* tracks predicted to t_s (sy_tracks_predict) */
 } sy_controller_input_t;
 
+/* The work area's budget: 16 kB of the app's RAM (controller.c checks it). */
+#define SY_CONTROLLER_WORK_BUDGET_BYTES 16384
+
 /* Caller-owned scratch (mostly the yaw search; sizeof it); nothing in it
  * survives between steps. The scalars come first (small offsets keep the
  * dispatcher's frame, which sits under the perception chain, minimal). */

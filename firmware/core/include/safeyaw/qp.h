@@ -33,22 +33,8 @@
  * capped (SY_QP_H_RATIO_MAX) because the scaled rows of very unequal weights
  * are numerically parallel in float32. float32 only, no allocation, no
  * recursion; all tolerances are the SY_QP_TOL_* macros below, derived from
- * FLT_EPSILON. Stack: under 420 B on Cortex-M4 (-Os); workspace 752 B.
- * Speed (exact up to rounding, the optimum does not depend on them): 1/|A_k|
- * and the unit slack c_k = (b_k - A_k . mu_d)/|A_k| are computed once per
- * solve, in the validation loop (rows of unit length to SY_QP_UNIT_TOL, as from
- * sy_cbf_row, keep their scale: the same row); every phase's CBF rows are an
- * affine map of them (no per-row setup per phase), and a row's unit LDP row
- * is formed only when it enters the working set; the first pass of the direct
- * solve (u = 0, equal weights) takes the row of least c_k from that loop; a
- * CBF row whose c_k exceeds the largest value its unit row can take at u is
- * skipped unevaluated (far obstacles cost one compare per pass); y = R^-T d_W
- * and u = Q y are updated column by column; the fallback phases start from
- * the previous phase's working set (rows with negative multipliers leave at
- * the first pass): phase 1 with the row of the Farkas certificate added,
- * phase 2 from phase 1's CBF rows only (its box corner rows, dependent in the
- * (mu, delta) space, are re-added as violated) and with the CLF row when mu1
- * violates it (delta > 0 near mu1).
+ * FLT_EPSILON. The stack is in `make m4`'s report (docs/reliability.md); the
+ * workspace's size is held to its budget by a _Static_assert in qp.c.
  *
  * Infeasible problems (status SY_QP_INFEASIBLE). Only the CBF rows and the box
  * can conflict (delta absorbs the CLF row). The fallback, in two phases:
@@ -122,11 +108,15 @@ typedef struct {
     float xi;        /* slack weight, [SY_QP_WEIGHT_MIN, _MAX] [1/(V/s)^2] */
 } sy_qp_problem_t;
 
+/* The workspace's budget: one 1 kB block of the app's RAM (qp.c checks it). */
+#define SY_QP_WORK_BUDGET_BYTES 1024
+
 typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (752 B); contents are scratch between calls.
+/* Caller-owned workspace (sizeof, at most SY_QP_WORK_BUDGET_BYTES); contents are
+ * scratch between calls.
  * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
  * d_k = rho_k (c_k + beta), formed only when needed; of the fixed rows only the
  * CLF row is stored (the box and delta rows are +-e_j). */
