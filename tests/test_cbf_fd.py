@@ -169,3 +169,22 @@ def test_nominal_lqr_meets_the_clf_row():
             mu_d = backend.position_control(r, v, rd, vd, a_d=ad)
             row = backend.clf_row(r, v, rd, vd, a_d=ad)
             assert row.a @ mu_d <= row.b + 1e-4 * (1 + abs(row.b) + row.value)
+
+
+@pytest.mark.parametrize("reversal", [False, True])
+def test_cbf_h_on_arrays_is_cbf_row_h(reversal):
+    """The array form the study's metrics use (reference ``cbf_h``, any leading shape) gives
+    each row's ``h`` of ``cbf_row``, for the paper's barrier and the reversal barrier,
+    including centres closer than CBF_MIN_DIST_M (the clamped direction)."""
+    rng = np.random.default_rng(23)
+    d = rng.uniform(-2, 2, (7, 5, 3))
+    d[0, 0] = [0.0, 0.0, 5e-4]  # clamped
+    v_c, a_c = rng.uniform(-1, 1, (7, 5, 3)), rng.uniform(-1, 1, (7, 5, 3))
+    v, mu = rng.uniform(-1, 1, (7, 1, 3)), rng.uniform(-3, 3, (7, 1, 3))
+    params = CbfParams(radius_m=0.25, zeta=1.2, omega_n_rad_s=2.5, reversal=reversal)
+    h = ref.safety.cbf_h(d, v_c, v, mu, params, a_c)
+    assert h.shape == (7, 5)
+    for i in range(7):
+        for k in range(5):
+            row = ref.cbf_row(np.zeros(3), v[i, 0], d[i, k], v_c[i, k], params, a_c[i, k], mu[i, 0])
+            assert h[i, k] == pytest.approx(row.h, abs=1e-12)

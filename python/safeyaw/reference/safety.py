@@ -29,7 +29,9 @@ __all__ = [
     "CbfRow",
     "ClfParams",
     "ClfRow",
+    "cbf_h",
     "cbf_row",
+    "cbf_terms",
     "clf_row",
 ]
 
@@ -138,6 +140,65 @@ class ClfRow:
     status: Status
 
 
+def cbf_terms(
+    d: np.ndarray, v_c: np.ndarray, v: np.ndarray, params: CbfParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The mu-free terms of eq. ``CBF`` for arrays of obstacles (any leading shape).
+
+    Parameters
+    ----------
+    d : (..., 3) ndarray, m
+        Obstacle centres relative to the UAV, r_c - r.
+    v_c, v : (..., 3) ndarray, m/s
+        Obstacle and UAV velocities (broadcast against ``d``).
+    params : CbfParams
+
+    Returns
+    -------
+    u : (..., 3) ndarray
+        Unit vector from the UAV to the centre ([0, 0, -1] below ``CBF_MIN_DIST_M``).
+    barrier : (...) ndarray, m
+        B = |d| - R.
+    rate : (...) ndarray, m/s
+        B' = u . w, w = v_c - v (with ``reversal``: v_c without its receding part).
+    curvature : (...) ndarray, m/s^2
+        (|w|^2 - (u . w)^2) / |d| (0 below ``CBF_MIN_DIST_M``).
+    clamped : (...) ndarray of bool
+        Below ``CBF_MIN_DIST_M``.
+    """
+    n = np.linalg.norm(d, axis=-1)
+    clamped = n < CBF_MIN_DIST_M
+    safe_n = np.where(clamped, 1.0, n)
+    u = np.where(clamped[..., None], np.array([0.0, 0.0, -1.0]), d / safe_n[..., None])
+    if params.reversal:
+        # ours: the obstacle as if it stopped moving away along the line of sight
+        v_c = v_c - np.maximum(np.einsum("...k,...k->...", u, v_c), 0.0)[..., None] * u
+    w = v_c - v
+    rate = np.einsum("...k,...k->...", u, w)
+    curvature = np.where(clamped, 0.0, (np.einsum("...k,...k->...", w, w) - rate**2) / safe_n)
+    return u, n - params.radius_m, rate, curvature, clamped
+
+
+def cbf_h(
+    d: np.ndarray,
+    v_c: np.ndarray,
+    v: np.ndarray,
+    mu: np.ndarray,
+    params: CbfParams,
+    a_c: np.ndarray | None = None,
+) -> np.ndarray:
+    """h(mu) of eq. ``CBF`` for arrays of obstacles: the value :func:`cbf_row` returns as
+    ``h``, for any leading shape (``d``, ``v_c`` (..., 3); ``v``, ``mu`` and ``a_c``
+    broadcast against them) [m/s^2]."""
+    u, barrier, rate, curvature, _ = cbf_terms(d, v_c, v, params)
+    k1 = 2.0 * params.zeta * params.omega_n_rad_s
+    k0 = params.omega_n_rad_s**2
+    accel = curvature - np.einsum("...k,...k->...", u, np.broadcast_to(mu, u.shape))  # B''
+    if a_c is not None:
+        accel = accel + np.einsum("...k,...k->...", u, np.broadcast_to(a_c, u.shape))
+    return np.asarray(accel + k1 * rate + k0 * barrier)
+
+
 def cbf_row(
     r: object,
     v: object,
@@ -172,28 +233,17 @@ def cbf_row(
     params = CbfParams() if params is None else params
     d = _vector("r_c", r_c) - _vector("r", r)
     v_c = _vector("v_c", v_c)
+    v = _vector("v", v)
     a_c = np.zeros(3) if a_c is None else _vector("a_c", a_c)
-    n = float(np.linalg.norm(d))
-    status = Status.OK
-    if n >= CBF_MIN_DIST_M:
-        u = d / n
-    else:
-        u = np.array([0.0, 0.0, -1.0])
-        status = Status.CLAMPED
-    if params.reversal:
-        # ours: the obstacle as if it stopped moving away along the line of sight
-        v_c = v_c - max(float(u @ v_c), 0.0) * u
-    w = v_c - _vector("v", v)
-    curvature = (w @ w - (u @ w) ** 2) / n if status == Status.OK else 0.0
-    barrier = n - params.radius_m
-    rate = float(u @ w)
+    u, barrier_a, rate_a, curvature_a, clamped = cbf_terms(d, v_c, v, params)
+    status = Status.CLAMPED if bool(clamped) else Status.OK
+    barrier, rate = float(barrier_a), float(rate_a)
     k1 = 2.0 * params.zeta * params.omega_n_rad_s
     k0 = params.omega_n_rad_s**2
-    b = float(u @ a_c + curvature + k1 * rate + k0 * barrier)
+    b = float(u @ a_c + float(curvature_a) + k1 * rate + k0 * barrier)
     h = None
     if mu is not None:
-        accel = curvature + u @ (a_c - _vector("mu", mu))  # B''
-        h = float(accel + k1 * rate + k0 * barrier)
+        h = float(cbf_h(d, v_c, v, _vector("mu", mu), params, a_c))
     if not all(math.isfinite(x) for x in (b, barrier, rate)):
         raise ValueError("cbf_row: result is not finite (inputs too large)")
     return CbfRow(a=u, b=b, barrier_m=barrier, barrier_rate_m_s=rate, h=h, status=status)

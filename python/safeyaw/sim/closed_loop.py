@@ -104,6 +104,7 @@ from safeyaw.reference.controller import (
     VehicleState,
     YawMethod,
 )
+from safeyaw.reference.safety import CbfParams, cbf_h
 from safeyaw.sim.camera import Detection, disc_in_fov, disc_in_range
 from safeyaw.sim.obstacles import ObstacleSet
 from safeyaw.sim.plant import (
@@ -811,23 +812,19 @@ _METRIC_BLOCK_TICKS = 2048
 
 def _distance_and_risk(
     obstacles: ObstacleSet, t: _Times, pos: NDArray[np.float64],
-    vel: NDArray[np.float64], mu: NDArray[np.float64], k1: float, k0: float, rb: float,
+    vel: NDArray[np.float64], mu: NDArray[np.float64], cbf: CbfParams,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
     """True centre distance (T, N) [m], h_k of eq. CBF at the controller's mu (T, N)
-    [m/s^2] and the horizontal relative centres (T, N, 2) [m], block by block."""
+    [m/s^2] (the reference's :func:`~safeyaw.reference.safety.cbf_h`) and the horizontal
+    relative centres (T, N, 2) [m], block by block."""
     n_t, n = len(t), obstacles.count
     dist, h, rel_xy = np.empty((n_t, n)), np.empty((n_t, n)), np.empty((n_t, n, 2))
     for a in range(0, n_t, _METRIC_BLOCK_TICKS):
         b = slice(a, min(n_t, a + _METRIC_BLOCK_TICKS))
         rc, vc = obstacles.positions_velocities(t[b])  # (B, N, 3) each
         d = rc - pos[b, None, :]
-        di = np.linalg.norm(d, axis=-1)
-        u = d / np.maximum(di, 1e-9)[..., None]
-        w = vc - vel[b, None, :]
-        uw = np.einsum("tnk,tnk->tn", u, w)
-        curv = (np.einsum("tnk,tnk->tn", w, w) - uw**2) / np.maximum(di, 1e-9)
-        h[b] = curv - np.einsum("tnk,tk->tn", u, mu[b]) + k1 * uw + k0 * (di - rb)
-        dist[b] = di
+        h[b] = cbf_h(d, vc, vel[b, None, :], mu[b, None, :], cbf)
+        dist[b] = np.linalg.norm(d, axis=-1)
         rel_xy[b] = d[..., :2]
     return dist, h, rel_xy
 
@@ -882,11 +879,11 @@ def _metrics(
             encounters_never_detected=0, lead_time_min_s=None, lead_time_median_s=None,
             lead_times_s=[], threat=False, **common,
         )  # fmt: skip
-    # true h_k at the controller's mu (eq. CBF), as the controller would with perfect tracks
+    # true h_k at the controller's mu (the paper's eq. CBF, which ranks the risks), as the
+    # controller would compute it with perfect tracks
     p = controller_params(scenario, YawMethod.FIXED, options)
-    k1 = 2.0 * p.cbf_zeta * p.cbf_omega_n_rad_s
-    k0 = p.cbf_omega_n_rad_s**2
-    dist, h, rel_xy = _distance_and_risk(obstacles, t, pos, vel, mu, k1, k0, rb)
+    cbf = CbfParams(radius_m=rb, zeta=p.cbf_zeta, omega_n_rad_s=p.cbf_omega_n_rad_s)
+    dist, h, rel_xy = _distance_and_risk(obstacles, t, pos, vel, mu, cbf)
     dmin = float(dist.min())
     # visibility (the camera's rule, truth) of the riskiest and the nearest obstacle of
     # every tick: the only ones the shares need
