@@ -646,7 +646,7 @@ static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first,
 {
     const float *wd = work->weight_d;
     const int last = work->weight_count - 2;
-    const float *w = work->weight, *end = w + last + 2;
+    const float *wt = work->weight, *end = wt + last + 2;
     float s0, s1, s2, s3;
     if (advance == 1) { /* nodes first .. first + last + 4: see the periodic copies */
         const float *d = work->dh + first, *e = d + last;
@@ -655,31 +655,31 @@ static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first,
         s2 = wd[0] * d[2] + wd[1] * d[3] + wd[2] * e[2] + wd[3] * e[3];
         s3 = wd[0] * d[3] + wd[1] * d[4] + wd[2] * e[3] + wd[3] * e[4];
         const float *h = work->h + first;
-        for (int blocks = (last + 2) >> 2; blocks > 0; blocks--, w += 4, h += 4) {
+        for (int blocks = (last + 2) >> 2; blocks > 0; blocks--, wt += 4, h += 4) {
             const float h0 = h[0], h1 = h[1], h2 = h[2], h3 = h[3];
             const float h4 = h[4], h5 = h[5], h6 = h[6];
-            s0 += w[0] * h0;
-            s1 += w[0] * h1;
-            s2 += w[0] * h2;
-            s3 += w[0] * h3;
-            s0 += w[1] * h1;
-            s1 += w[1] * h2;
-            s2 += w[1] * h3;
-            s3 += w[1] * h4;
-            s0 += w[2] * h2;
-            s1 += w[2] * h3;
-            s2 += w[2] * h4;
-            s3 += w[2] * h5;
-            s0 += w[3] * h3;
-            s1 += w[3] * h4;
-            s2 += w[3] * h5;
-            s3 += w[3] * h6;
+            s0 += wt[0] * h0;
+            s1 += wt[0] * h1;
+            s2 += wt[0] * h2;
+            s3 += wt[0] * h3;
+            s0 += wt[1] * h1;
+            s1 += wt[1] * h2;
+            s2 += wt[1] * h3;
+            s3 += wt[1] * h4;
+            s0 += wt[2] * h2;
+            s1 += wt[2] * h3;
+            s2 += wt[2] * h4;
+            s3 += wt[2] * h5;
+            s0 += wt[3] * h3;
+            s1 += wt[3] * h4;
+            s2 += wt[3] * h5;
+            s3 += wt[3] * h6;
         }
-        for (; w < end; w++, h++) {
-            s0 += w[0] * h[0];
-            s1 += w[0] * h[1];
-            s2 += w[0] * h[2];
-            s3 += w[0] * h[3];
+        for (; wt < end; wt++, h++) {
+            s0 += wt[0] * h[0];
+            s1 += wt[0] * h[1];
+            s2 += wt[0] * h[2];
+            s3 += wt[0] * h[3];
         }
     } else {
         const int m = work->grid_nodes;
@@ -698,12 +698,12 @@ static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first,
         const float *h0 = work->h + first, *h1 = work->h + f1;
         const float *h2 = work->h + f2, *h3 = work->h + f3;
         do {
-            const float weight = *w++;
+            const float weight = *wt++;
             s0 += weight * *h0++;
             s1 += weight * *h1++;
             s2 += weight * *h2++;
             s3 += weight * *h3++;
-        } while (w < end);
+        } while (wt < end);
     }
     out[0] = s0;
     out[1] = s1;
@@ -715,39 +715,40 @@ static SY_NOINLINE void window_dot4(const sy_perception_work_t *work, int first,
 SY_INLINE window_t window_around(const sy_perception_work_t *work, float psi_rad)
 {
     const float psi = sy_wrap_pi(psi_rad); /* Gamma is 2 pi periodic; keeps locate() in range */
-    window_t w;
-    sy_sincos(psi, &w.cos_psi, &w.sin_psi);
-    w.quanta = -1;
-    w.lo = locate_angle(work, psi - work->half_fov_rad);
-    w.hi = locate_angle(work, psi + work->half_fov_rad);
-    return w;
+    window_t win;
+    sy_sincos(psi, &win.cos_psi, &win.sin_psi);
+    win.quanta = -1;
+    win.lo = locate_angle(work, psi - work->half_fov_rad);
+    win.hi = locate_angle(work, psi + work->half_fov_rad);
+    return win;
 }
 
 /* Gamma (eq. ObjectiveFunction4) at any psi, and dGamma/dpsi in *slope unless NULL. */
 static float objective_at(sy_perception_work_t *work, float psi_rad, float *slope)
 {
-    const window_t w = window_around(work, psi_rad);
-    const int span = window_span(work, &w);
-    const float *h = work->h + w.lo.cell, *d = work->dh + w.lo.cell;
+    const window_t win = window_around(work, psi_rad);
+    const int span = window_span(work, &win);
+    const float *h = work->h + win.lo.cell, *d = work->dh + win.lo.cell;
     float value_edges = 0.0f, slope_edges = 0.0f;
     for (int e = 0; e < 2; e++) { /* the low edge's nodes A, A + 1, the high one's B, B + 1 */
         const int at = e ? span : 0;
         float eh[2], ed[2], sh[2], sd[2];
-        edge_weights(work, &w, e ? &w.hi : &w.lo, e ? 1.0f : -1.0f, eh, ed, slope ? sh : 0, sd);
+        edge_weights(work, &win, e ? &win.hi : &win.lo, e ? 1.0f : -1.0f, eh, ed, slope ? sh : 0,
+                     sd);
         value_edges += (eh[0] * h[at] + eh[1] * h[at + 1]) + (ed[0] * d[at] + ed[1] * d[at + 1]);
         if (slope) {
             slope_edges +=
                 (sh[0] * h[at] + sh[1] * h[at + 1]) + (sd[0] * d[at] + sd[1] * d[at + 1]);
         }
     }
-    const float *sums = interior_sums(work, w.lo.cell, span);
+    const float *sums = interior_sums(work, win.lo.cell, span);
     const float scale = quality_scale_of(work) * work->step_rad;
     float k[3];
     if (slope) {
-        interior_coefficients(work, &w, 1, k);
+        interior_coefficients(work, &win, 1, k);
         *slope = scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + slope_edges);
     }
-    interior_coefficients(work, &w, 0, k);
+    interior_coefficients(work, &win, 0, k);
     return scale * (((k[0] * sums[0] + k[1] * sums[1]) + k[2] * sums[2]) + value_edges);
 }
 

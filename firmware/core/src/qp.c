@@ -146,12 +146,12 @@ SY_INLINE float qp_abs_sum(const float *x, int n)
     return s;
 }
 
-/* Top bit set unless lo <= w <= hi, for bit patterns of positive finite
- * bounds (positive floats order as their bit patterns): negative w (sign
+/* Top bit set unless lo <= *x <= hi, for bit patterns of positive finite
+ * bounds (positive floats order as their bit patterns): negative x (sign
  * bit) fails one of the two differences, NaN too. */
-SY_INLINE uint32_t qp_outside(const float *w, uint32_t lo_bits, uint32_t hi_bits)
+SY_INLINE uint32_t qp_outside(const float *x, uint32_t lo_bits, uint32_t hi_bits)
 {
-    const uint32_t b = qp_bits(w);
+    const uint32_t b = qp_bits(x);
     return (b - lo_bits) | (hi_bits - b);
 }
 
@@ -223,109 +223,109 @@ static int qp_box_infeasible(const sy_qp_problem_t *p, const float *a, float sla
  * (g .* xs)/s and d = (b_clf - g . x0)/s with s = 1/clf_inv = |g .* xs| > 0; the
  * box and delta rows are +-e_j (qp_row), scale xs_j, d = (+-bound -+ x0_j) /
  * xs_j. */
-static void qp_set_fixed(sy_qp_work_t *w, const sy_qp_problem_t *p, int clf)
+static void qp_set_fixed(sy_qp_work_t *ws, const sy_qp_problem_t *p, int clf)
 {
     int j;
-    w->clf_inv = 0.0f;
-    w->dfix[ROW_CLF(0)] = 0.0f;
+    ws->clf_inv = 0.0f;
+    ws->dfix[ROW_CLF(0)] = 0.0f;
     if (clf) {
         /* |v| stays within float range: |g| <= 1e6 and xs <= 1e3 (input limits). */
         const float *g = p->a_clf;
-        const float v0 = g[0] * w->xs[0], v1 = g[1] * w->xs[1], v2 = g[2] * w->xs[2];
-        const float v3 = -w->xs[3];
+        const float v0 = g[0] * ws->xs[0], v1 = g[1] * ws->xs[1], v2 = g[2] * ws->xs[2];
+        const float v3 = -ws->xs[3];
         const float sc = sqrtf(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3), inv = 1.0f / sc;
-        w->clf_inv = inv;
-        w->mclf[0] = v0 * inv;
-        w->mclf[1] = v1 * inv;
-        w->mclf[2] = v2 * inv;
-        w->mclf[3] = v3 * inv;
-        w->dfix[ROW_CLF(0)] =
-            (p->b_clf - (g[0] * w->x0[0] + g[1] * w->x0[1] + g[2] * w->x0[2] - w->x0[3])) * inv;
+        ws->clf_inv = inv;
+        ws->mclf[0] = v0 * inv;
+        ws->mclf[1] = v1 * inv;
+        ws->mclf[2] = v2 * inv;
+        ws->mclf[3] = v3 * inv;
+        ws->dfix[ROW_CLF(0)] =
+            (p->b_clf - (g[0] * ws->x0[0] + g[1] * ws->x0[1] + g[2] * ws->x0[2] - ws->x0[3])) * inv;
     }
     SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
-        const float inv = w->sh[j]; /* 1 / xs_j */
-        w->dfix[ROW_UPPER(0, j)] = (p->mu_max[j] - w->x0[j]) * inv;
-        w->dfix[ROW_LOWER(0, j)] = (w->x0[j] - p->mu_min[j]) * inv;
+        const float inv = ws->sh[j]; /* 1 / xs_j */
+        ws->dfix[ROW_UPPER(0, j)] = (p->mu_max[j] - ws->x0[j]) * inv;
+        ws->dfix[ROW_LOWER(0, j)] = (ws->x0[j] - p->mu_min[j]) * inv;
     }
-    w->dfix[ROW_DELTA(0)] = 0.0f; /* x0_4 = 0 */
+    ws->dfix[ROW_DELTA(0)] = 0.0f; /* x0_4 = 0 */
 }
 
 /* The original problem with every non-null CBF row relaxed by |A_k| relax:
  * rho_k = |A_k|/|A_k .* xs|, computed once (first = 1) and only for unequal
  * weights (equal weights: rho_k = sqrt(h_0) for every row). */
-static void qp_setup_main(sy_qp_work_t *w, const sy_qp_problem_t *p, float relax, int first)
+static void qp_setup_main(sy_qp_work_t *ws, const sy_qp_problem_t *p, float relax, int first)
 {
     const float sh0 = sqrtf(p->h_diag[0]), xs0 = 1.0f / sh0;
     const int iso = p->h_diag[1] == p->h_diag[0] && p->h_diag[2] == p->h_diag[0];
     int k, j;
     SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
-        w->x0[j] = p->mu_d[j];
-        w->sh[j] = sh0;
-        w->xs[j] = xs0;
+        ws->x0[j] = p->mu_d[j];
+        ws->sh[j] = sh0;
+        ws->xs[j] = xs0;
     }
     for (j = 1; j < 3 && !iso; j++) {
-        w->sh[j] = sqrtf(p->h_diag[j]);
-        w->xs[j] = 1.0f / w->sh[j];
+        ws->sh[j] = sqrtf(p->h_diag[j]);
+        ws->xs[j] = 1.0f / ws->sh[j];
     }
-    w->x0[3] = 0.0f;
-    w->sh[3] = sqrtf(p->xi);
-    w->xs[3] = 1.0f / w->sh[3];
-    w->g4 = 0.0f;
-    w->beta = relax;
-    w->rho0 = iso ? sh0 : 0.0f;
+    ws->x0[3] = 0.0f;
+    ws->sh[3] = sqrtf(p->xi);
+    ws->xs[3] = 1.0f / ws->sh[3];
+    ws->g4 = 0.0f;
+    ws->beta = relax;
+    ws->rho0 = iso ? sh0 : 0.0f;
     for (k = 0; first && !iso && k < p->n_cbf; k++) {
         const float *a = p->a_cbf[k];
-        const float v0 = a[0] * w->xs[0], v1 = a[1] * w->xs[1], v2 = a[2] * w->xs[2];
-        if (w->inv[k] > 0.0f) {
-            w->rho[k] = 1.0f / (sqrtf(v0 * v0 + v1 * v1 + v2 * v2) * w->inv[k]);
+        const float v0 = a[0] * ws->xs[0], v1 = a[1] * ws->xs[1], v2 = a[2] * ws->xs[2];
+        if (ws->inv[k] > 0.0f) {
+            ws->rho[k] = 1.0f / (sqrtf(v0 * v0 + v1 * v1 + v2 * v2) * ws->inv[k]);
         }
     }
-    qp_set_fixed(w, p, 1);
+    qp_set_fixed(ws, p, 1);
 }
 
 /* Phase 1: min 1/2 |mu - mu_d|^2 + 1/2 (t + lift)^2 s.t. A_k mu - |A_k| t <= b_k
  * (n_k mu - t <= c_k), box: rho_k = |(n_k, -1)|^-1 = sqrt(1/2). */
-static void qp_setup_phase1(sy_qp_work_t *w, const sy_qp_problem_t *p, float lift)
+static void qp_setup_phase1(sy_qp_work_t *ws, const sy_qp_problem_t *p, float lift)
 {
     int j;
     SY_UNROLL(4)
     for (j = 0; j < 4; j++) {
-        w->x0[j] = j < 3 ? p->mu_d[j] : -lift;
-        w->xs[j] = 1.0f;
-        w->sh[j] = 1.0f;
+        ws->x0[j] = j < 3 ? p->mu_d[j] : -lift;
+        ws->xs[j] = 1.0f;
+        ws->sh[j] = 1.0f;
     }
-    w->g4 = -1.0f;
-    w->beta = -lift;
-    w->rho0 = sqrtf(0.5f);
-    qp_set_fixed(w, p, 0);
+    ws->g4 = -1.0f;
+    ws->beta = -lift;
+    ws->rho0 = sqrtf(0.5f);
+    qp_set_fixed(ws, p, 0);
 }
 
 /* Scale rho_k of CBF row i in the current phase. */
-SY_INLINE float qp_rho(const sy_qp_work_t *w, int i)
+SY_INLINE float qp_rho(const sy_qp_work_t *ws, int i)
 {
-    return w->rho0 > 0.0f ? w->rho0 : w->rho[i];
+    return ws->rho0 > 0.0f ? ws->rho0 : ws->rho[i];
 }
 
 /* Unit LDP row i of the current phase. */
-SY_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, float *m)
+SY_INLINE void qp_row(const sy_qp_work_t *ws, const sy_qp_problem_t *p, int i, float *m)
 {
     int j;
     if (i < p->n_cbf) {
         const float *a = p->a_cbf[i];
-        const float r = qp_rho(w, i);
-        const float rs = r * w->inv[i];
+        const float r = qp_rho(ws, i);
+        const float rs = r * ws->inv[i];
         SY_UNROLL(3)
         for (j = 0; j < 3; j++) {
-            m[j] = a[j] * w->xs[j] * rs;
+            m[j] = a[j] * ws->xs[j] * rs;
         }
-        m[3] = w->g4 * r;
+        m[3] = ws->g4 * r;
     } else {
         const int f = i - p->n_cbf;
         SY_UNROLL(4)
         for (j = 0; j < 4; j++) {
-            m[j] = f == ROW_CLF(0) ? w->mclf[j] : 0.0f;
+            m[j] = f == ROW_CLF(0) ? ws->mclf[j] : 0.0f;
         }
         if (f >= ROW_DELTA(0)) {
             m[3] = -1.0f;
@@ -338,24 +338,25 @@ SY_INLINE void qp_row(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i, fl
 }
 
 /* LDP right-hand side of row i of the current phase. */
-SY_INLINE float qp_rhs(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
+SY_INLINE float qp_rhs(const sy_qp_work_t *ws, const sy_qp_problem_t *p, int i)
 {
-    return i < p->n_cbf ? qp_rho(w, i) * (w->c[i] + w->beta) : w->dfix[i - p->n_cbf];
+    return i < p->n_cbf ? qp_rho(ws, i) * (ws->c[i] + ws->beta) : ws->dfix[i - p->n_cbf];
 }
 
 /* 1 if row i exists in the current phase. */
-static int qp_row_used(const sy_qp_work_t *w, const sy_qp_problem_t *p, int i)
+static int qp_row_used(const sy_qp_work_t *ws, const sy_qp_problem_t *p, int i)
 {
     const int f = i - p->n_cbf;
-    return f < 0 ? w->inv[i] > 0.0f : (f != ROW_CLF(0) && f != ROW_DELTA(0)) || w->clf_inv > 0.0f;
+    return f < 0 ? ws->inv[i] > 0.0f : (f != ROW_CLF(0) && f != ROW_DELTA(0)) || ws->clf_inv > 0.0f;
 }
 
-/* Orthogonalise v_in against q[0..n-1]: v = residual, rc = Q^T v_in; the
+/* Orthogonalise v_in against q[0..n-1]: v = residual, r_col = Q^T v_in; the
  * second pass runs when the first cancelled more than half of the squared
  * norm (the Kahan-Parlett criterion: with a weaker test nearly dependent rows
  * cycle to the iteration limit, as the nasty family of tests/test_qp_oracles.py
  * shows). */
-static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, float *restrict rc)
+static float qp_orth(const sy_qp_work_t *ws, int n, const float *v_in, float *v,
+                     float *restrict r_col)
 {
     /* The residual in registers: this runs for every addition and refactorisation. */
     float v0 = v_in[0], v1 = v_in[1], v2 = v_in[2], v3 = v_in[3];
@@ -364,9 +365,9 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
     int pass, k;
     for (pass = 0; pass < 2 && n > 0; pass++) {
         for (k = 0; k < n; k++) {
-            const float *q = w->q[k];
+            const float *q = ws->q[k];
             const float c = q[0] * v0 + q[1] * v1 + q[2] * v2 + q[3] * v3;
-            rc[k] = pass ? rc[k] + c : c;
+            r_col[k] = pass ? r_col[k] + c : c;
             v0 -= c * q[0];
             v1 -= c * q[1];
             v2 -= c * q[2];
@@ -387,7 +388,7 @@ static float qp_orth(const sy_qp_work_t *w, int n, const float *v_in, float *v, 
 /* Append column k of R and Q from the residual of a row (k = current size),
  * and entry k of y = R^-T d_W for its right-hand side d: forward substitution
  * leaves the entries before k as they are. */
-SY_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc, float rho,
+SY_INLINE void qp_qr_put(sy_qp_work_t *ws, int k, const float *v, const float *r_col, float rho,
                          float d)
 {
     int i, j;
@@ -398,75 +399,75 @@ SY_INLINE void qp_qr_put(sy_qp_work_t *w, int k, const float *v, const float *rc
     inv = 1.0f / rho;
     SY_UNROLL(4)
     for (j = 0; j < 4; j++) {
-        w->q[k][j] = v[j] * inv;
+        ws->q[k][j] = v[j] * inv;
     }
     for (i = 0; i < k; i++) {
-        w->r[i][k] = rc[i];
-        d -= rc[i] * w->y[i];
+        ws->r[i][k] = r_col[i];
+        d -= r_col[i] * ws->y[i];
     }
-    w->r[k][k] = rho;
-    w->rinv[k] = inv; /* the triangular solves multiply: no division per pass */
-    w->y[k] = d * inv;
+    ws->r[k][k] = rho;
+    ws->rinv[k] = inv; /* the triangular solves multiply: no division per pass */
+    ws->y[k] = d * inv;
 }
 
-/* Append row `row` (residual v of its unit row m, rc = Q^T m, right-hand side
+/* Append row `row` (residual v of its unit row m, r_col = Q^T m, right-hand side
  * dr) to the working set. */
-SY_INLINE void qp_push(sy_qp_work_t *w, int row, float dr, const float *v, const float *rc,
+SY_INLINE void qp_push(sy_qp_work_t *ws, int row, float dr, const float *v, const float *r_col,
                        float rho, float lam)
 {
-    const int n = w->n_act;
-    qp_qr_put(w, n, v, rc, rho, dr);
-    w->dw[n] = dr;
-    w->act[n] = row;
-    w->lam[n] = lam;
-    w->n_act = n + 1;
-    w->in_set |= 1ULL << row;
+    const int n = ws->n_act;
+    qp_qr_put(ws, n, v, r_col, rho, dr);
+    ws->dw[n] = dr;
+    ws->act[n] = row;
+    ws->lam[n] = lam;
+    ws->n_act = n + 1;
+    ws->in_set |= 1ULL << row;
 }
 
 /* Drop working-set entry pos, keep the order of the others. Gram-Schmidt is
  * sequential, so only the columns from pos on are refactorised (their unit
  * rows rebuilt by qp_row). */
-static void qp_remove(sy_qp_work_t *w, const sy_qp_problem_t *p, int pos)
+static void qp_remove(sy_qp_work_t *ws, const sy_qp_problem_t *p, int pos)
 {
     int k;
-    w->in_set &= ~(1ULL << w->act[pos]);
-    w->n_act--;
-    for (k = pos; k < w->n_act; k++) { /* shift entry k + 1 down, refactorise column k */
-        float m[4], v[4], rc[4], rho;
-        w->act[k] = w->act[k + 1];
-        w->lam[k] = w->lam[k + 1];
-        w->dw[k] = w->dw[k + 1];
-        qp_row(w, p, w->act[k], m);
-        rho = qp_orth(w, k, m, v, rc);
-        qp_qr_put(w, k, v, rc, rho, w->dw[k]);
+    ws->in_set &= ~(1ULL << ws->act[pos]);
+    ws->n_act--;
+    for (k = pos; k < ws->n_act; k++) { /* shift entry k + 1 down, refactorise column k */
+        float m[4], v[4], r_col[4], rho;
+        ws->act[k] = ws->act[k + 1];
+        ws->lam[k] = ws->lam[k + 1];
+        ws->dw[k] = ws->dw[k + 1];
+        qp_row(ws, p, ws->act[k], m);
+        rho = qp_orth(ws, k, m, v, r_col);
+        qp_qr_put(ws, k, v, r_col, rho, ws->dw[k]);
     }
-    w->rinv[w->n_act] = 0.0f; /* the unused column gives y = lam* = 0 */
-    w->y[w->n_act] = 0.0f;
+    ws->rinv[ws->n_act] = 0.0f; /* the unused column gives y = lam* = 0 */
+    ws->y[ws->n_act] = 0.0f;
 }
 
-/* Warm start: the rows of w->act, then w->extra (if >= 0), that exist in the
+/* Warm start: the rows of ws->act, then ws->extra (if >= 0), that exist in the
  * current phase and are linearly independent become the working set with
  * multipliers 0 (u = 0, the dual iterate lam = 0, is dual feasible for any
  * working set; the first pass of qp_ldp drops the rows whose equality
  * multipliers are negative). */
-static void qp_warm(sy_qp_work_t *w, const sy_qp_problem_t *p, int cbf_only)
+static void qp_warm(sy_qp_work_t *ws, const sy_qp_problem_t *p, int cbf_only)
 {
-    const int count = w->n_act;
+    const int count = ws->n_act;
     int k;
-    w->n_act = 0;
-    w->in_set = 0ULL;
+    ws->n_act = 0;
+    ws->in_set = 0ULL;
     /* In place: entry n_act <= k is written after act[k] is read. */
     for (k = 0; k <= count; k++) {
-        const int row = k < count ? w->act[k] : w->extra;
-        float m[4], v[4], rc[4], rho;
-        if (row < 0 || !qp_row_used(w, p, row) || w->n_act >= 4 ||
+        const int row = k < count ? ws->act[k] : ws->extra;
+        float m[4], v[4], r_col[4], rho;
+        if (row < 0 || !qp_row_used(ws, p, row) || ws->n_act >= 4 ||
             (cbf_only && k < count && row >= p->n_cbf)) {
             continue;
         }
-        qp_row(w, p, row, m);
-        rho = qp_orth(w, w->n_act, m, v, rc);
+        qp_row(ws, p, row, m);
+        rho = qp_orth(ws, ws->n_act, m, v, r_col);
         if (rho > SY_QP_TOL_DEP) {
-            qp_push(w, row, qp_rhs(w, p, row), v, rc, rho, 0.0f);
+            qp_push(ws, row, qp_rhs(ws, p, row), v, r_col, rho, 0.0f);
         }
     }
 }
@@ -502,13 +503,13 @@ SY_INLINE void qp_pick_bound(int n, int j, float uj, const float *dfix, unsigned
 /* The fixed rows at u: the CLF row in full, the box and delta rows are
  * +-e_j. The rounding level is only needed for a row worse than the worst so
  * far. */
-SY_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsigned long long excl,
+SY_INLINE void qp_pick_fixed(const sy_qp_work_t *ws, int n, const float *u, unsigned long long excl,
                              float *worst, int *add)
 {
     const float u0 = u[0], u1 = u[1], u2 = u[2], u3 = u[3];
-    const float *d = w->dfix;
-    if (w->clf_inv > 0.0f) {
-        const float *mi = w->mclf;
+    const float *d = ws->dfix;
+    if (ws->clf_inv > 0.0f) {
+        const float *mi = ws->mclf;
         const float t0 = mi[0] * u0, t1 = mi[1] * u1, t2 = mi[2] * u2, t3 = mi[3] * u3;
         const float viol = t0 + t1 + t2 + t3 - d[ROW_CLF(0)];
         if (viol > *worst) {
@@ -520,40 +521,40 @@ SY_INLINE void qp_pick_fixed(const sy_qp_work_t *w, int n, const float *u, unsig
     qp_pick_bound(n, 0, u0, d, excl, worst, add);
     qp_pick_bound(n, 1, u1, d, excl, worst, add);
     qp_pick_bound(n, 2, u2, d, excl, worst, add);
-    if (w->clf_inv > 0.0f && -u3 > *worst) {
+    if (ws->clf_inv > 0.0f && -u3 > *worst) {
         qp_pick(ROW_DELTA(n), -u3, fabsf(u3), excl, worst, add);
     }
 }
 
-/* The most violated row at w->u beyond its componentwise rounding level, not
+/* The most violated row at ws->u beyond its componentwise rounding level, not
  * in the working set and not set aside; -1 if none. *worst = its violation.
  * CBF row k: m_k . u - d_k = rho_k e_k, e_k = (A_k . z) inv_k + s4 - c_k - beta
  * with z = xs .* u_mu, s4 = g4 u_4. Screening: (A_k . z) inv_k <= |z|, so rows
  * with c_k above that bound (plus a rounding margin well below the violation
  * threshold, which is >= 8 eps rho_k (|s4| + |c_k + beta|)) are skipped
  * unevaluated. */
-static SY_NOINLINE int qp_most_violated(const sy_qp_work_t *w, const sy_qp_problem_t *p,
+static SY_NOINLINE int qp_most_violated(const sy_qp_work_t *ws, const sy_qp_problem_t *p,
                                         unsigned long long skip, float *worst_out)
 {
     const int n = p->n_cbf;
-    const float *u = w->u;
-    const float z0 = w->xs[0] * u[0], z1 = w->xs[1] * u[1], z2 = w->xs[2] * u[2];
-    const float s4 = w->g4 * u[3];
-    const float beta = w->beta;
+    const float *u = ws->u;
+    const float z0 = ws->xs[0] * u[0], z1 = ws->xs[1] * u[1], z2 = ws->xs[2] * u[2];
+    const float s4 = ws->g4 * u[3];
+    const float beta = ws->beta;
     const float cap = sqrtf(z0 * z0 + z1 * z1 + z2 * z2) * (1.0f + 16.0f * FLT_EPSILON) + s4 +
                       4.0f * FLT_EPSILON * (fabsf(s4) + fabsf(beta)) - beta;
-    const unsigned long long excl = skip | w->in_set;
+    const unsigned long long excl = skip | ws->in_set;
     const float *cp;
     float worst = 0.0f;
     int add = -1;
     int i;
-    for (cp = w->c;; cp++) {
+    for (cp = ws->c;; cp++) {
         const float *a;
         float t0, t1, t2, cb, e, r, viol;
         while (*cp >= cap) { /* cannot be violated (null rows: c = FLT_MAX; c[n] = -FLT_MAX) */
             cp++;
         }
-        i = (int)(cp - w->c);
+        i = (int)(cp - ws->c);
         if (i >= n) {
             break;
         }
@@ -561,21 +562,21 @@ static SY_NOINLINE int qp_most_violated(const sy_qp_work_t *w, const sy_qp_probl
         t0 = a[0] * z0;
         t1 = a[1] * z1;
         t2 = a[2] * z2;
-        cb = w->c[i] + beta;
-        e = (t0 + t1 + t2) * w->inv[i] + s4 - cb;
+        cb = ws->c[i] + beta;
+        e = (t0 + t1 + t2) * ws->inv[i] + s4 - cb;
         if (e <= 0.0f) {
             continue; /* viol = rho_k e > worst >= 0 needs e > 0 */
         }
-        r = qp_rho(w, i);
+        r = qp_rho(ws, i);
         viol = r * e;
         if (viol <= worst) {
             continue;
         }
         qp_pick(i, viol,
-                r * ((fabsf(t0) + fabsf(t1) + fabsf(t2)) * w->inv[i] + fabsf(s4) + fabsf(cb)), excl,
-                &worst, &add);
+                r * ((fabsf(t0) + fabsf(t1) + fabsf(t2)) * ws->inv[i] + fabsf(s4) + fabsf(cb)),
+                excl, &worst, &add);
     }
-    qp_pick_fixed(w, n, u, excl, &worst, &add);
+    qp_pick_fixed(ws, n, u, excl, &worst, &add);
     *worst_out = worst;
     return add;
 }
@@ -584,18 +585,18 @@ static SY_NOINLINE int qp_most_violated(const sy_qp_work_t *w, const sy_qp_probl
  * weights (rho_k = rho0 for every row): e_k = -c_k, so the CBF candidate is
  * the row of least unit slack, found by qp_rows (c_min_row). The same choice
  * as qp_most_violated at u = 0, without the pass over the rows. */
-static int qp_most_violated_at_origin(const sy_qp_work_t *w, const sy_qp_problem_t *p,
+static int qp_most_violated_at_origin(const sy_qp_work_t *ws, const sy_qp_problem_t *p,
                                       float *worst_out)
 {
     static const float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
     float worst = 0.0f;
     int add = -1;
-    const int k = w->c_min_row;
+    const int k = ws->c_min_row;
     if (k >= 0) {
-        const float c = w->c[k];
-        qp_pick(k, -w->rho0 * c, w->rho0 * fabsf(c), 0ULL, &worst, &add);
+        const float c = ws->c[k];
+        qp_pick(k, -ws->rho0 * c, ws->rho0 * fabsf(c), 0ULL, &worst, &add);
     }
-    qp_pick_fixed(w, p->n_cbf, origin, 0ULL, &worst, &add);
+    qp_pick_fixed(ws, p->n_cbf, origin, 0ULL, &worst, &add);
     *worst_out = worst;
     return add;
 }
@@ -614,20 +615,21 @@ typedef struct {
 /* Start: the unused columns of R (see the multipliers below) get y = rinv = 0
  * and finite entries (zeros here, then values of earlier working sets;
  * qp_qr_put writes a column, qp_remove clears the one it frees), u = 0, and
- * the working set from warm (1: the rows in w->act, 2: their CBF rows, 0: empty). */
-SY_INLINE void qp_ldp_start(sy_qp_work_t *w, const sy_qp_problem_t *p, int warm, qp_ldp_state_t *st)
+ * the working set from warm (1: the rows in ws->act, 2: their CBF rows, 0: empty). */
+SY_INLINE void qp_ldp_start(sy_qp_work_t *ws, const sy_qp_problem_t *p, int warm,
+                            qp_ldp_state_t *st)
 {
-    w->r[0][1] = w->r[0][2] = w->r[0][3] = w->r[1][2] = w->r[1][3] = w->r[2][3] = 0.0f;
-    w->y[0] = w->y[1] = w->y[2] = w->y[3] = 0.0f;
-    w->rinv[0] = w->rinv[1] = w->rinv[2] = w->rinv[3] = 0.0f;
-    w->u[0] = w->u[1] = w->u[2] = w->u[3] = 0.0f;
+    ws->r[0][1] = ws->r[0][2] = ws->r[0][3] = ws->r[1][2] = ws->r[1][3] = ws->r[2][3] = 0.0f;
+    ws->y[0] = ws->y[1] = ws->y[2] = ws->y[3] = 0.0f;
+    ws->rinv[0] = ws->rinv[1] = ws->rinv[2] = ws->rinv[3] = 0.0f;
+    ws->u[0] = ws->u[1] = ws->u[2] = ws->u[3] = 0.0f;
     if (warm) {
-        qp_warm(w, p, warm == 2);
+        qp_warm(ws, p, warm == 2);
     } else {
-        w->n_act = 0;
-        w->in_set = 0ULL;
+        ws->n_act = 0;
+        ws->in_set = 0ULL;
     }
-    st->u_cols = w->n_act > 0 ? -1 : 0;
+    st->u_cols = ws->n_act > 0 ? -1 : 0;
     st->skip = 0ULL;
     st->stall = 0;
 }
@@ -636,17 +638,17 @@ SY_INLINE void qp_ldp_start(sy_qp_work_t *w, const sy_qp_problem_t *p, int warm,
  * qp_qr_put), R lam_star = -y. From 2 rows on written out for 4 columns: those
  * from n on have y = rinv = 0 and finite entries, so lam_star = 0 there.
  * Returns 1 if an entry is negative beyond the tolerance *tol. */
-SY_INLINE int qp_eq_multipliers(const sy_qp_work_t *w, int n, float *lam_star, float *tol)
+SY_INLINE int qp_eq_multipliers(const sy_qp_work_t *ws, int n, float *lam_star, float *tol)
 {
     if (n <= 1) {
-        lam_star[0] = -w->y[0] * w->rinv[0];
+        lam_star[0] = -ws->y[0] * ws->rinv[0];
         lam_star[1] = lam_star[2] = lam_star[3] = 0.0f;
         *tol = SY_QP_TOL_REL * fabsf(lam_star[0]) + SY_QP_TOL_ABS;
         return lam_star[0] < -*tol;
     }
-    const float (*const r)[4] = w->r;
-    const float *ri = w->rinv;
-    const float y0 = w->y[0], y1 = w->y[1], y2 = w->y[2], y3 = w->y[3];
+    const float (*const r)[4] = ws->r;
+    const float *ri = ws->rinv;
+    const float y0 = ws->y[0], y1 = ws->y[1], y2 = ws->y[2], y3 = ws->y[3];
     lam_star[3] = -y3 * ri[3];
     lam_star[2] = (-y2 - r[2][3] * lam_star[3]) * ri[2];
     lam_star[1] = (-y1 - r[1][2] * lam_star[2] - r[1][3] * lam_star[3]) * ri[1];
@@ -662,13 +664,13 @@ SY_INLINE int qp_eq_multipliers(const sy_qp_work_t *w, int n, float *lam_star, f
 /* The row of W whose multiplier reaches 0 first on the way from lam to
  * lam_star (the entries from n on are 0), with the step *alpha; -1 when the
  * step rounds to a full one. */
-SY_INLINE int qp_blocking_row(const sy_qp_work_t *w, int n, const float *lam_star, float tol,
+SY_INLINE int qp_blocking_row(const sy_qp_work_t *ws, int n, const float *lam_star, float tol,
                               float *alpha)
 {
     int block = -1;
     for (int k = 0; k < n; k++) {
         if (lam_star[k] < -tol) {
-            const float a = w->lam[k] / (w->lam[k] - lam_star[k]);
+            const float a = ws->lam[k] / (ws->lam[k] - lam_star[k]);
             if (a < *alpha) {
                 *alpha = a;
                 block = k;
@@ -679,12 +681,12 @@ SY_INLINE int qp_blocking_row(const sy_qp_work_t *w, int n, const float *lam_sta
 }
 
 /* Dual step: lam moves by alpha towards lam_star (clamped at 0). */
-SY_INLINE void qp_dual_step(sy_qp_work_t *w, int n, const float *lam_star, float alpha)
+SY_INLINE void qp_dual_step(sy_qp_work_t *ws, int n, const float *lam_star, float alpha)
 {
     for (int k = 0; k < n; k++) {
-        w->lam[k] += alpha * (lam_star[k] - w->lam[k]);
-        if (w->lam[k] < 0.0f) {
-            w->lam[k] = 0.0f;
+        ws->lam[k] += alpha * (lam_star[k] - ws->lam[k]);
+        if (ws->lam[k] < 0.0f) {
+            ws->lam[k] = 0.0f;
         }
     }
 }
@@ -693,36 +695,37 @@ SY_INLINE void qp_dual_step(sy_qp_work_t *w, int n, const float *lam_star, float
  * from n on are 0). u adds only the columns added since the last iterate,
  * unless a row left (then y changed from its column on: rebuilt); the stall
  * count grows while u moves by no more than rounding. */
-SY_INLINE void qp_primal_update(sy_qp_work_t *w, int n, const float *lam_star, qp_ldp_state_t *st)
+SY_INLINE void qp_primal_update(sy_qp_work_t *ws, int n, const float *lam_star, qp_ldp_state_t *st)
 {
-    w->lam[0] = lam_star[0] > 0.0f ? lam_star[0] : 0.0f;
-    w->lam[1] = lam_star[1] > 0.0f ? lam_star[1] : 0.0f;
-    w->lam[2] = lam_star[2] > 0.0f ? lam_star[2] : 0.0f;
-    w->lam[3] = lam_star[3] > 0.0f ? lam_star[3] : 0.0f;
+    ws->lam[0] = lam_star[0] > 0.0f ? lam_star[0] : 0.0f;
+    ws->lam[1] = lam_star[1] > 0.0f ? lam_star[1] : 0.0f;
+    ws->lam[2] = lam_star[2] > 0.0f ? lam_star[2] : 0.0f;
+    ws->lam[3] = lam_star[3] > 0.0f ? lam_star[3] : 0.0f;
     const int from = st->u_cols < 0 ? 0 : st->u_cols;
-    const float *y = w->y;
+    const float *y = ws->y;
     float u0 = 0.0f, u1 = 0.0f, u2 = 0.0f, u3 = 0.0f, du;
     for (int k = from; k < n; k++) {
         const float yk = y[k];
-        u0 += w->q[k][0] * yk;
-        u1 += w->q[k][1] * yk;
-        u2 += w->q[k][2] * yk;
-        u3 += w->q[k][3] * yk;
+        u0 += ws->q[k][0] * yk;
+        u1 += ws->q[k][1] * yk;
+        u2 += ws->q[k][2] * yk;
+        u3 += ws->q[k][3] * yk;
     }
     /* du, |u|: 1-norms (no compare chains; a stall test to a factor 2) */
     if (st->u_cols >= 0) { /* u0..u3 are the change */
         du = fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3);
-        u0 += w->u[0];
-        u1 += w->u[1];
-        u2 += w->u[2];
-        u3 += w->u[3];
+        u0 += ws->u[0];
+        u1 += ws->u[1];
+        u2 += ws->u[2];
+        u3 += ws->u[3];
     } else {
-        du = fabsf(u0 - w->u[0]) + fabsf(u1 - w->u[1]) + fabsf(u2 - w->u[2]) + fabsf(u3 - w->u[3]);
+        du = fabsf(u0 - ws->u[0]) + fabsf(u1 - ws->u[1]) + fabsf(u2 - ws->u[2]) +
+             fabsf(u3 - ws->u[3]);
     }
-    w->u[0] = u0;
-    w->u[1] = u1;
-    w->u[2] = u2;
-    w->u[3] = u3;
+    ws->u[0] = u0;
+    ws->u[1] = u1;
+    ws->u[2] = u2;
+    ws->u[3] = u3;
     st->u_cols = n;
     st->stall =
         du <= SY_QP_TOL_NOISE * (fabsf(u0) + fabsf(u1) + fabsf(u2) + fabsf(u3)) ? st->stall + 1 : 0;
@@ -737,22 +740,22 @@ SY_INLINE void qp_primal_update(sy_qp_work_t *w, int n, const float *lam_star, q
  * M^T p = 0, d^T p < 0 is a Farkas certificate: SY_QP_INFEASIBLE, unless the
  * violation is within the certificate's rounding or the problem is feasible by
  * construction (the fallback phases), when the row is set aside. */
-SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *w, const sy_qp_problem_t *p, int add,
+SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *ws, const sy_qp_problem_t *p, int add,
                                        float d_add, float worst, int feasible, const float *m_add,
-                                       float *v, float *rc, float rho, qp_ldp_state_t *st)
+                                       float *v, float *r_col, float rho, qp_ldp_state_t *st)
 {
     float c[4];
     float lam_add = 0.0f, noise = 0.0f;
     int first = 1, block = -1;
-    int n = w->n_act;
+    int n = ws->n_act;
     while (rho <= SY_QP_TOL_DEP || n >= 4) {
         float scale = 0.0f;
         for (int k = n - 1; k >= 0; k--) {
-            float acc = rc[k];
+            float acc = r_col[k];
             for (int i = k + 1; i < n; i++) {
-                acc -= w->r[k][i] * c[i];
+                acc -= ws->r[k][i] * c[i];
             }
-            c[k] = acc * w->rinv[k];
+            c[k] = acc * ws->rinv[k];
             if (fabsf(c[k]) > scale) {
                 scale = fabsf(c[k]);
             }
@@ -760,9 +763,9 @@ SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *w, const sy_qp_problem_t *p
         if (first) {
             /* Rounding level of the certificate value d_add - c . d_W
              * (= minus the violation of m_add): the terms and |u|. */
-            noise = fabsf(d_add) + qp_norm4(w->u);
+            noise = fabsf(d_add) + qp_norm4(ws->u);
             for (int k = 0; k < n; k++) {
-                noise += fabsf(c[k] * w->dw[k]);
+                noise += fabsf(c[k] * ws->dw[k]);
             }
             noise *= SY_QP_TOL_NOISE;
         }
@@ -771,7 +774,7 @@ SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *w, const sy_qp_problem_t *p
         block = -1;
         for (int k = 0; k < n; k++) {
             if (c[k] > tol) {
-                const float a = w->lam[k] / c[k];
+                const float a = ws->lam[k] / c[k];
                 if (a < alpha) {
                     alpha = a;
                     block = k;
@@ -783,24 +786,24 @@ SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *w, const sy_qp_problem_t *p
         }
         first = 0;
         for (int k = 0; k < n; k++) {
-            w->lam[k] -= alpha * c[k];
-            if (w->lam[k] < 0.0f) {
-                w->lam[k] = 0.0f;
+            ws->lam[k] -= alpha * c[k];
+            if (ws->lam[k] < 0.0f) {
+                ws->lam[k] = 0.0f;
             }
         }
         lam_add += alpha;
-        qp_remove(w, p, block);
+        qp_remove(ws, p, block);
         st->u_cols = -1;
-        n = w->n_act;
-        rho = qp_orth(w, n, m_add, v, rc);
+        n = ws->n_act;
+        rho = qp_orth(ws, n, m_add, v, r_col);
     }
     if (block >= 0) {
         st->skip = 0ULL;
-        qp_push(w, add, d_add, v, rc, rho, lam_add);
+        qp_push(ws, add, d_add, v, r_col, rho, lam_add);
         return SY_OK;
     }
     if (!feasible && (lam_add > 0.0f || worst > noise)) {
-        w->extra = add;
+        ws->extra = add;
         return SY_QP_INFEASIBLE;
     }
     st->skip |= 1ULL << add;
@@ -808,45 +811,45 @@ SY_INLINE sy_status_t qp_add_dependent(sy_qp_work_t *w, const sy_qp_problem_t *p
 }
 
 /* Dual active-set iteration on min 1/2 |u|^2 s.t. M u <= d (unit rows). On
- * return w->u is the last dual-feasible primal point and w->act/w->lam the
- * working set with its multipliers. warm = 1 starts from the rows in w->act
+ * return ws->u is the last dual-feasible primal point and ws->act/ws->lam the
+ * working set with its multipliers. warm = 1 starts from the rows in ws->act
  * (qp_warm), warm = 2 from their CBF rows only, 0 from the empty set.
  * feasible = 1 for the fallback phases, feasible by construction: a Farkas
  * certificate there is rounding only. Each iteration either takes a dual step
  * (a multiplier of W reaches 0: that row leaves) or adds the most violated row. */
-static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_iter, int warm,
+static sy_status_t qp_ldp(sy_qp_work_t *ws, const sy_qp_problem_t *p, int max_iter, int warm,
                           int feasible, int *iterations)
 {
     qp_ldp_state_t st;
     int iter = 0;
     /* the first scan is at u = 0 of a cold start (a cold start is the direct
      * solve, beta = 0: qp_most_violated_at_origin) */
-    int origin = !warm && w->rho0 > 0.0f;
-    qp_ldp_start(w, p, warm, &st);
+    int origin = !warm && ws->rho0 > 0.0f;
+    qp_ldp_start(ws, p, warm, &st);
     for (;;) {
-        const int n = w->n_act;
+        const int n = ws->n_act;
         /* An empty working set with u = 0 (a cold start) has nothing to solve. */
         if (n > 0 || st.u_cols != 0) {
             float lam_star[4], tol, alpha = 1.0f;
-            const int negative = qp_eq_multipliers(w, n, lam_star, &tol);
-            const int block = negative ? qp_blocking_row(w, n, lam_star, tol, &alpha) : -1;
+            const int negative = qp_eq_multipliers(ws, n, lam_star, &tol);
+            const int block = negative ? qp_blocking_row(ws, n, lam_star, tol, &alpha) : -1;
             if (block >= 0) {
                 if (iter >= max_iter) {
                     *iterations = iter;
                     return SY_QP_ITERATION_LIMIT;
                 }
                 iter++;
-                qp_dual_step(w, n, lam_star, alpha);
-                qp_remove(w, p, block);
+                qp_dual_step(ws, n, lam_star, alpha);
+                qp_remove(ws, p, block);
                 st.u_cols = -1;
                 st.skip = 0ULL;
                 continue;
             }
-            qp_primal_update(w, n, lam_star, &st);
+            qp_primal_update(ws, n, lam_star, &st);
         }
-        float worst, m_add[4], v[4], rc[4];
-        const int add = origin ? qp_most_violated_at_origin(w, p, &worst)
-                               : qp_most_violated(w, p, st.skip, &worst);
+        float worst, m_add[4], v[4], r_col[4];
+        const int add = origin ? qp_most_violated_at_origin(ws, p, &worst)
+                               : qp_most_violated(ws, p, st.skip, &worst);
         origin = 0;
         if (add < 0) {
             *iterations = iter;
@@ -855,9 +858,9 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
         /* Anti-cycling at degenerate vertices: once u has not moved for
          * SY_QP_MAX_STALL iterations, a row violated only at the rounding
          * level is set aside until the working set changes. */
-        const float d_add = qp_rhs(w, p, add);
+        const float d_add = qp_rhs(ws, p, add);
         if (st.stall >= SY_QP_MAX_STALL &&
-            worst <= SY_QP_TOL_NOISE * (fabsf(d_add) + qp_norm4(w->u))) {
+            worst <= SY_QP_TOL_NOISE * (fabsf(d_add) + qp_norm4(ws->u))) {
             st.skip |= 1ULL << add;
             continue;
         }
@@ -866,14 +869,14 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
             return SY_QP_ITERATION_LIMIT;
         }
         iter++;
-        qp_row(w, p, add, m_add);
-        const float rho = qp_orth(w, n, m_add, v, rc);
+        qp_row(ws, p, add, m_add);
+        const float rho = qp_orth(ws, n, m_add, v, r_col);
         if (rho > SY_QP_TOL_DEP && n < 4) {
-            qp_push(w, add, d_add, v, rc, rho, 0.0f);
+            qp_push(ws, add, d_add, v, r_col, rho, 0.0f);
             st.skip = 0ULL;
             continue;
         }
-        if (qp_add_dependent(w, p, add, d_add, worst, feasible, m_add, v, rc, rho, &st) ==
+        if (qp_add_dependent(ws, p, add, d_add, worst, feasible, m_add, v, r_col, rho, &st) ==
             SY_QP_INFEASIBLE) {
             *iterations = iter;
             return SY_QP_INFEASIBLE;
@@ -882,12 +885,12 @@ static sy_status_t qp_ldp(sy_qp_work_t *w, const sy_qp_problem_t *p, int max_ite
 }
 
 /* mu from the LDP iterate, clamped into the box. */
-static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float *mu)
+static void qp_mu_from_u(const sy_qp_work_t *ws, const sy_qp_problem_t *p, float *mu)
 {
     int j;
     SY_UNROLL(3)
     for (j = 0; j < 3; j++) {
-        float x = w->x0[j] + w->xs[j] * w->u[j];
+        float x = ws->x0[j] + ws->xs[j] * ws->u[j];
         mu[j] = qp_finite(x) ? qp_clamp(x, p->mu_min[j], p->mu_max[j])
                              : qp_clamp(p->mu_d[j], p->mu_min[j], p->mu_max[j]);
     }
@@ -895,18 +898,18 @@ static void qp_mu_from_u(const sy_qp_work_t *w, const sy_qp_problem_t *p, float 
 
 /* n_k . (mu - mu_d) - c_k for CBF row k, from the unit slacks: null rows
  * (inv 0, c FLT_MAX) give -FLT_MAX without a branch. */
-SY_INLINE float qp_row_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, int k,
+SY_INLINE float qp_row_violation(const sy_qp_work_t *ws, const sy_qp_problem_t *p, int k,
                                  const float *dmu)
 {
     const float *a = p->a_cbf[k];
-    return (a[0] * dmu[0] + a[1] * dmu[1] + a[2] * dmu[2]) * w->inv[k] - w->c[k];
+    return (a[0] * dmu[0] + a[1] * dmu[1] + a[2] * dmu[2]) * ws->inv[k] - ws->c[k];
 }
 
 /* max_k (n_k . mu - c_k) over the non-null CBF rows, -FLT_MAX if none. Also
  * clears res->lambda_cbf and res->active_cbf (first N entries). With size
  * (the fallback only): *size = max (|n_k| . |mu| + |c_k|) over the rows
  * violated at mu (0 if none). */
-static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
+static float qp_violation(const sy_qp_work_t *ws, const sy_qp_problem_t *p, const float *mu,
                           float *size, sy_qp_result_t *res)
 {
     /* In registers: not reloaded after the stores to res. */
@@ -918,14 +921,14 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
         /* nothing */
     } else if (size == 0) {
         do { /* (do-while: -Os would test at the top and branch back at the end) */
-            const float v = qp_row_violation(w, p, k, dmu);
+            const float v = qp_row_violation(ws, p, k, dmu);
             res->lambda_cbf[k] = 0.0f; /* here, not in a loop of its own: no memset call */
             res->active_cbf[k] = 0;
             worst = v > worst ? v : worst;
         } while (++k < n);
     } else {
         do {
-            const float v = qp_row_violation(w, p, k, dmu);
+            const float v = qp_row_violation(ws, p, k, dmu);
             res->lambda_cbf[k] = 0.0f;
             res->active_cbf[k] = 0;
             worst = v > worst ? v : worst;
@@ -933,7 +936,7 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
                 const float *a = p->a_cbf[k];
                 const float mag = (fabsf(a[0] * mu[0]) + fabsf(a[1] * mu[1]) + fabsf(a[2] * mu[2]) +
                                    fabsf(p->b_cbf[k])) *
-                                  w->inv[k];
+                                  ws->inv[k];
                 big = mag > big ? mag : big;
             }
         } while (++k < n);
@@ -946,7 +949,7 @@ static float qp_violation(const sy_qp_work_t *w, const sy_qp_problem_t *p, const
 
 /* The result at mu, but status, phase, iterations and cbf_relax, given the CBF
  * violation viol at mu (-FLT_MAX: no rows) and lambda_cbf, active_cbf cleared. */
-static void qp_fill_at(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
+static void qp_fill_at(const sy_qp_work_t *ws, const sy_qp_problem_t *p, const float *mu,
                        int with_multipliers, float viol, sy_qp_result_t *res)
 {
     int n = p->n_cbf;
@@ -967,19 +970,19 @@ static void qp_fill_at(const sy_qp_work_t *w, const sy_qp_problem_t *p, const fl
     res->n_active_cbf = 0;
     res->clf_active = 0;
     if (with_multipliers) {
-        for (k = 0; k < w->n_act; k++) {
-            int row = w->act[k];
+        for (k = 0; k < ws->n_act; k++) {
+            int row = ws->act[k];
             if (row < n) { /* the row's scale is 1/(rho inv) */
-                res->lambda_cbf[row] = w->lam[k] * qp_rho(w, row) * w->inv[row];
+                res->lambda_cbf[row] = ws->lam[k] * qp_rho(ws, row) * ws->inv[row];
                 res->active_cbf[res->n_active_cbf++] = row;
             } else {
                 /* 1/scale: the CLF's, 1/xs_j of a box or the delta row */
                 const int f = row - n;
-                const float is = f == ROW_CLF(0)       ? w->clf_inv
-                                 : f < ROW_LOWER(0, 0) ? w->sh[f - ROW_UPPER(0, 0)]
-                                 : f < ROW_DELTA(0)    ? w->sh[f - ROW_LOWER(0, 0)]
-                                                       : w->sh[3];
-                const float nu = w->lam[k] * is;
+                const float is = f == ROW_CLF(0)       ? ws->clf_inv
+                                 : f < ROW_LOWER(0, 0) ? ws->sh[f - ROW_UPPER(0, 0)]
+                                 : f < ROW_DELTA(0)    ? ws->sh[f - ROW_LOWER(0, 0)]
+                                                       : ws->sh[3];
+                const float nu = ws->lam[k] * is;
                 if (row == ROW_CLF(n)) {
                     res->lambda_clf = nu;
                     res->clf_active = 1;
@@ -993,10 +996,10 @@ static void qp_fill_at(const sy_qp_work_t *w, const sy_qp_problem_t *p, const fl
 }
 
 /* The result at mu (qp_fill_at after the violation pass, which clears). */
-static void qp_fill(const sy_qp_work_t *w, const sy_qp_problem_t *p, const float *mu,
+static void qp_fill(const sy_qp_work_t *ws, const sy_qp_problem_t *p, const float *mu,
                     int with_multipliers, sy_qp_result_t *res)
 {
-    qp_fill_at(w, p, mu, with_multipliers, qp_violation(w, p, mu, 0, res), res);
+    qp_fill_at(ws, p, mu, with_multipliers, qp_violation(ws, p, mu, 0, res), res);
 }
 
 /* What the CBF rows tell before any solve (flags of qp_rows). */
