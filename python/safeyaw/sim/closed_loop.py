@@ -844,52 +844,40 @@ class _CommonMetrics(TypedDict):
     min_altitude_m: float
 
 
-def _metrics(
-    scenario: Scenario, obstacles: ObstacleSet, options: FlightOptions, t: _Times,
-    pos: NDArray[np.float64], vel: NDArray[np.float64], q: NDArray[np.float64],
-    mu: NDArray[np.float64], rd: NDArray[np.float64], qp_log: NDArray[np.int32],
+def _common_metrics(
+    t: _Times, pos: NDArray[np.float64], rd: NDArray[np.float64], qp_log: NDArray[np.int32],
     st_log: NDArray[np.int32], detections: list[tuple[float, int]], crash: str | None,
-) -> FlightMetrics:  # fmt: skip
-    n = obstacles.count
-    ok = crash is None
-    dc, rb = scenario.collision_distance_m, scenario.barrier_radius_m
+) -> _CommonMetrics:  # fmt: skip
+    """The metrics that do not need the obstacles: status counts, tracking, crash."""
     err = np.linalg.norm(pos - rd, axis=1)
-    qp_counts: dict[str, int] = {}
-    for code, cnt in zip(*np.unique(np.array(qp_log), return_counts=True), strict=True):
-        qp_counts[Status(int(code)).name] = int(cnt)
-    st_counts: dict[str, int] = {}
-    for code, cnt in zip(*np.unique(np.array(st_log), return_counts=True), strict=True):
-        st_counts[Status(int(code)).name] = int(cnt)
-    common: _CommonMetrics = {
-        "qp_status_counts": qp_counts,
-        "status_counts": st_counts,
+
+    def counts(log: NDArray[np.int32]) -> dict[str, int]:
+        codes, cnts = np.unique(np.array(log), return_counts=True)
+        return {Status(int(c)).name: int(k) for c, k in zip(codes, cnts, strict=True)}
+
+    return {
+        "qp_status_counts": counts(qp_log),
+        "status_counts": counts(st_log),
         "tracking_rms_m": float(np.sqrt(np.mean(err**2))),
         "tracking_max_m": float(err.max()),
         "detections": len(detections),
         "duration_s": float(t[-1]),
-        "crashed": not ok,
+        "crashed": crash is not None,
         "crash": crash,
         "min_altitude_m": float(pos[:, 2].min()),
     }
-    if n == 0:
-        return FlightMetrics(
-            collision_free=ok, safe=ok, min_distance_m=math.inf, min_clearance_m=math.inf,
-            riskiest_in_view_share=None, riskiest_in_view_share_in_range=None,
-            nearest_in_view_share=None, encounters=0, encounters_tracked_at_onset=0,
-            encounters_never_detected=0, lead_time_min_s=None, lead_time_median_s=None,
-            lead_times_s=[], threat=False, **common,
-        )  # fmt: skip
-    # true h_k at the controller's mu (the paper's eq. CBF, which ranks the risks), as the
-    # controller would compute it with perfect tracks
-    p = controller_params(scenario, YawMethod.FIXED, options)
-    cbf = CbfParams(radius_m=rb, zeta=p.cbf_zeta, omega_n_rad_s=p.cbf_omega_n_rad_s)
-    dist, h, rel_xy = _distance_and_risk(obstacles, t, pos, vel, mu, cbf)
-    dmin = float(dist.min())
-    # visibility (the camera's rule, truth) of the riskiest and the nearest obstacle of
-    # every tick: the only ones the shares need
+
+
+def _view_shares(
+    scenario: Scenario, obstacles: ObstacleSet, q: NDArray[np.float64],
+    dist: NDArray[np.float64], h: NDArray[np.float64], rel_xy: NDArray[np.float64],
+) -> tuple[float | None, float | None, float | None]:  # fmt: skip
+    """Shares of the flight's ticks in which the riskiest obstacle (least h_k) is visible
+    (the camera's rule, on the truth), the same among ticks in which it is within range,
+    and the share for the nearest obstacle."""
     cam = scenario.camera
     yaw = _yaw_array(q)
-    rows = np.arange(len(t))
+    rows = np.arange(len(dist))
     risky = np.argmin(h, axis=1)
     near = np.argmin(dist, axis=1)
 
@@ -902,15 +890,25 @@ def _metrics(
     vis_risky = visible(risky)
     vis_near = vis_risky if np.array_equal(risky, near) else visible(near)
     in_range = dist[rows, risky] + obstacles.radius_m <= cam.range_m
-    # encounters and lead times
-    enc_m = rb + 0.5 if options.encounter_m is None else options.encounter_m
+    return _share(vis_risky), _share(vis_risky, in_range), _share(vis_near)
+
+
+def _encounters(
+    scenario: Scenario, options: FlightOptions, t: _Times, dist: NDArray[np.float64],
+    detections: list[tuple[float, int]],
+) -> tuple[list[float | None], int, int]:  # fmt: skip
+    """Per encounter (an obstacle within R + 0.5 m, or ``options.encounter_m``) its lead
+    time (onset minus the birth of the track live at onset, or minus the first detection
+    during it; None if never detected), and the counts tracked at onset and never
+    detected."""
+    enc_m = scenario.barrier_radius_m + 0.5 if options.encounter_m is None else options.encounter_m
     timeout = scenario.tracks.timeout_s
     det_times: dict[int, list[float]] = {}
     for td, i in detections:
         det_times.setdefault(i, []).append(td)
     leads: list[float | None] = []
     tracked_at_onset = never = 0
-    for i in range(n):
+    for i in range(dist.shape[1]):
         close = dist[:, i] < enc_m
         if not close.any():
             continue
@@ -933,6 +931,36 @@ def _metrics(
             else:
                 leads.append(None)
                 never += 1
+    return leads, tracked_at_onset, never
+
+
+def _metrics(
+    scenario: Scenario, obstacles: ObstacleSet, options: FlightOptions, t: _Times,
+    pos: NDArray[np.float64], vel: NDArray[np.float64], q: NDArray[np.float64],
+    mu: NDArray[np.float64], rd: NDArray[np.float64], qp_log: NDArray[np.int32],
+    st_log: NDArray[np.int32], detections: list[tuple[float, int]], crash: str | None,
+) -> FlightMetrics:  # fmt: skip
+    ok = crash is None
+    dc, rb = scenario.collision_distance_m, scenario.barrier_radius_m
+    common = _common_metrics(t, pos, rd, qp_log, st_log, detections, crash)
+    if obstacles.count == 0:
+        return FlightMetrics(
+            collision_free=ok, safe=ok, min_distance_m=math.inf, min_clearance_m=math.inf,
+            riskiest_in_view_share=None, riskiest_in_view_share_in_range=None,
+            nearest_in_view_share=None, encounters=0, encounters_tracked_at_onset=0,
+            encounters_never_detected=0, lead_time_min_s=None, lead_time_median_s=None,
+            lead_times_s=[], threat=False, **common,
+        )  # fmt: skip
+    # true h_k at the controller's mu (the paper's eq. CBF, which ranks the risks), as the
+    # controller would compute it with perfect tracks
+    p = controller_params(scenario, YawMethod.FIXED, options)
+    cbf = CbfParams(radius_m=rb, zeta=p.cbf_zeta, omega_n_rad_s=p.cbf_omega_n_rad_s)
+    dist, h, rel_xy = _distance_and_risk(obstacles, t, pos, vel, mu, cbf)
+    dmin = float(dist.min())
+    risky_share, risky_share_in_range, near_share = _view_shares(
+        scenario, obstacles, q, dist, h, rel_xy
+    )
+    leads, tracked_at_onset, never = _encounters(scenario, options, t, dist, detections)
     valid = [x for x in leads if x is not None]
     threat = min_distance_no_avoidance(scenario, obstacles) < rb
     return FlightMetrics(
@@ -940,9 +968,9 @@ def _metrics(
         safe=ok and dmin >= rb,
         min_distance_m=dmin,
         min_clearance_m=dmin - dc,
-        riskiest_in_view_share=_share(vis_risky),
-        riskiest_in_view_share_in_range=_share(vis_risky, in_range),
-        nearest_in_view_share=_share(vis_near),
+        riskiest_in_view_share=risky_share,
+        riskiest_in_view_share_in_range=risky_share_in_range,
+        nearest_in_view_share=near_share,
         encounters=len(leads),
         encounters_tracked_at_onset=tracked_at_onset,
         encounters_never_detected=never,
