@@ -174,6 +174,8 @@ def test_attitude_control(rng):
         params = AttitudeParams(
             k_q_per_s2=float(f32(rng.uniform(1, 2000))),
             k_w_per_s=float(f32(rng.uniform(1, 100))),
+            k_q_yaw_per_s2=float(f32(rng.uniform(1, 2000))),
+            k_w_yaw_per_s=float(f32(rng.uniform(1, 100))),
             inertia_kg_m2=j,
         )
         q, qd = _random_quat(rng), _random_quat(rng)
@@ -187,8 +189,8 @@ def test_attitude_control(rng):
             continue  # sgn(m_e) switches there; rounding may pick either side
         c = core.attitude_control(q, w, qd, params, w_d=wd, wdot_d=wdd)
         nu_scale = (
-            params.k_q_per_s2
-            + params.k_w_per_s * np.max(np.abs(wd) + np.abs(w))
+            max(params.k_q_per_s2, params.k_q_yaw_per_s2)
+            + max(params.k_w_per_s, params.k_w_yaw_per_s) * np.max(np.abs(wd) + np.abs(w))
             + np.max(np.abs(wdd))
         )
         jmax = np.max(np.abs(j))
@@ -279,7 +281,9 @@ def test_c_defaults_match_python_defaults():
     )
     att = lib.sy_ctl_attitude_params_default()
     da = AttitudeParams()
-    assert (att.k_q_per_s2, att.k_w_per_s) == pytest.approx((da.k_q_per_s2, da.k_w_per_s))
+    assert (att.k_q_per_s2, att.k_w_per_s, att.k_q_yaw_per_s2, att.k_w_yaw_per_s) == pytest.approx(
+        (da.k_q_per_s2, da.k_w_per_s, da.k_q_yaw_per_s2, da.k_w_yaw_per_s)
+    )
     j = np.array([[att.inertia_kg_m2[i][k] for k in range(3)] for i in range(3)])
     assert j == pytest.approx(da.inertia_kg_m2, rel=1e-6, abs=1e-12)
     mx = lib.sy_ctl_mixer_params_default()

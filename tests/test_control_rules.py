@@ -234,6 +234,22 @@ def _axis_angle(axis, angle):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_roll_pitch_and_yaw_take_their_own_gains(backend):
+    """Ours: a tilt error about body x or y is driven by k_q_per_s2 / k_w_per_s, a yaw
+    error by k_q_yaw_per_s2 / k_w_yaw_per_s (nu = k_q sin(angle / 2) - k_w w per axis)."""
+    p = AttitudeParams(k_q_per_s2=300.0, k_w_per_s=30.0, k_q_yaw_per_s2=900.0, k_w_yaw_per_s=50.0)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    w = np.array([0.2, -0.3, 0.4])
+    for axis, (kq, kw) in enumerate(((300.0, 30.0), (300.0, 30.0), (900.0, 50.0))):
+        q_d = _axis_angle(np.eye(3)[axis], 0.3)
+        nu = backend.attitude_control(q, w, q_d, p).nu_rad_s2
+        assert nu[axis] == pytest.approx(kq * math.sin(0.15) - kw * w[axis], rel=1e-5)
+        for other in {0, 1, 2} - {axis}:
+            k_w_other = 50.0 if other == 2 else 30.0
+            assert nu[other] == pytest.approx(-k_w_other * w[other], rel=1e-5)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_quaternion_error_takes_the_short_way(backend):
     p = AttitudeParams()
     q = np.array([1.0, 0.0, 0.0, 0.0])
@@ -244,7 +260,7 @@ def test_quaternion_error_takes_the_short_way(backend):
         assert np.sign(cmd.nu_rad_s2[2]) == np.sign(short)
         assert cmd.nu_rad_s2[:2] == pytest.approx([0, 0], abs=1e-6)
         assert cmd.nu_rad_s2[2] == pytest.approx(
-            p.k_q_per_s2 * math.sin(abs(short) / 2) * np.sign(short), rel=1e-5
+            p.k_q_yaw_per_s2 * math.sin(abs(short) / 2) * np.sign(short), rel=1e-5
         )
         # q_d and -q_d are the same attitude: same command
         neg = backend.attitude_control(q, np.zeros(3), -q_d, p)

@@ -107,8 +107,9 @@ def errors(c, r, vehicle, params):
     tau_scale = (
         j
         * (
-            params.attitude.k_q_per_s2 * max(float(np.max(np.abs(q_e[1:]))), 0.01)
-            + params.attitude.k_w_per_s * w
+            max(params.attitude.k_q_per_s2, params.attitude.k_q_yaw_per_s2)
+            * max(float(np.max(np.abs(q_e[1:]))), 0.01)
+            + max(params.attitude.k_w_per_s, params.attitude.k_w_yaw_per_s) * w
         )
         + j * w * w
     )

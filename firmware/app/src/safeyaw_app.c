@@ -410,10 +410,14 @@ PARAM_GROUP_START(syCtl)
 PARAM_ADD(PARAM_FLOAT, mass, &g_app.ctl.user.thrust.mass_kg)
 /** @brief largest tilt [rad] */
 PARAM_ADD(PARAM_FLOAT, tiltMax, &g_app.ctl.user.thrust.tilt_max_rad)
-/** @brief k_q: quaternion error gain [1/s^2] */
+/** @brief k_q: roll/pitch quaternion error gain [1/s^2] */
 PARAM_ADD(PARAM_FLOAT, kq, &g_app.ctl.user.attitude.k_q_per_s2)
-/** @brief k_omega: rate error gain [1/s] */
+/** @brief k_omega: roll/pitch rate error gain [1/s] */
 PARAM_ADD(PARAM_FLOAT, kw, &g_app.ctl.user.attitude.k_w_per_s)
+/** @brief k_q of the yaw axis [1/s^2] */
+PARAM_ADD(PARAM_FLOAT, kqYaw, &g_app.ctl.user.attitude.k_q_yaw_per_s2)
+/** @brief k_omega of the yaw axis [1/s] */
+PARAM_ADD(PARAM_FLOAT, kwYaw, &g_app.ctl.user.attitude.k_w_yaw_per_s)
 /** @brief app-channel telemetry period, 0 = off [ms] */
 PARAM_ADD(PARAM_UINT16, telemMs, &g_app.cfg.telemetry_ms)
 /** @brief obstacle tracks unseen longer than this are dropped, (0, 1e4] [s] */

@@ -46,8 +46,15 @@ sy_ctl_attitude_params_t sy_ctl_attitude_params_default(void)
 {
     sy_ctl_attitude_params_t p;
     int i, j;
-    p.k_q_per_s2 = 800.0f; /* [1/s^2] chosen here: (k_q/2)^(1/2) = 20 rad/s */
-    p.k_w_per_s = 40.0f;   /* [1/s] chosen here: critically damped at 20 rad/s */
+    /* [1/s^2], [1/s] roll/pitch: with the motors' 72 ms lag the axis is
+     * tau s^3 + s^2 + k_w s + k_q / 2; k_q = 400 gives damping 0.19 (800: 0.07,
+     * which rings with the mixer saturated; docs/controller.md) */
+    p.k_q_per_s2 = 400.0f;
+    p.k_w_per_s = 40.0f;
+    /* [1/s^2], [1/s] yaw: (k_q/2)^(1/2) = 20 rad/s, critically damped without the
+     * lag; the yaw shaping's limits are derived from these (controller.h) */
+    p.k_q_yaw_per_s2 = 800.0f;
+    p.k_w_yaw_per_s = 40.0f;
     for (i = 0; i < 3; i++) {
         for (j = 0; j < 3; j++) {
             p.inertia_kg_m2[i][j] = 0.0f;
@@ -389,14 +396,17 @@ sy_status_t sy_ctl_attitude_params_check(const sy_ctl_attitude_params_t *p)
     float m2, m3;
     sy_status_t status;
 
-    if (!(sy_nan_unless_finite(p->k_q_per_s2) + sy_nan_unless_finite(p->k_w_per_s) == 0.0f)) {
+    if (!(sy_nan_unless_finite(p->k_q_per_s2) + sy_nan_unless_finite(p->k_w_per_s) +
+              sy_nan_unless_finite(p->k_q_yaw_per_s2) + sy_nan_unless_finite(p->k_w_yaw_per_s) ==
+          0.0f)) {
         return SY_ERR_NONFINITE;
     }
     status = sy_symmetric_check(&j[0][0], 3);
     if (status != SY_OK) {
         return status;
     }
-    if (!(p->k_q_per_s2 > 0.0f) || !(p->k_w_per_s > 0.0f)) {
+    if (!(p->k_q_per_s2 > 0.0f) || !(p->k_w_per_s > 0.0f) || !(p->k_q_yaw_per_s2 > 0.0f) ||
+        !(p->k_w_yaw_per_s > 0.0f)) {
         return SY_ERR_RANGE;
     }
     /* Sylvester: leading principal minors positive (J positive definite). */
@@ -452,12 +462,16 @@ sy_status_t sy_ctl_attitude_core(const sy_ctl_attitude_params_t *params, const f
     if (status != SY_OK) {
         return status;
     }
-    /* eq. AttitudeController, sgn(0) = +1 */
+    /* eq. AttitudeController, sgn(0) = +1, with the yaw axis's own gains (ours:
+     * the paper has one k_q and one k_omega) */
     sgn = q_e[0] >= 0.0f ? 1.0f : -1.0f;
     n_e = sy_v3_load(q_e + 1);
-    nu = sy_v3_add(sy_v3_add(sy_v3_scale(n_e, params->k_q_per_s2 * sgn),
-                             sy_v3_scale(sy_v3_sub(w_d, w), params->k_w_per_s)),
-                   wdot_d);
+    {
+        const sy_v3_t dw = sy_v3_sub(w_d, w);
+        const float kq = params->k_q_per_s2 * sgn, kw = params->k_w_per_s;
+        nu = sy_v3(kq * n_e.x + kw * dw.x + wdot_d.x, kq * n_e.y + kw * dw.y + wdot_d.y,
+                   params->k_q_yaw_per_s2 * sgn * n_e.z + params->k_w_yaw_per_s * dw.z + wdot_d.z);
+    }
     /* eq. AttitudeIO */
     jw = sy_v3_mat_mul(&params->inertia_kg_m2[0][0], w);
     tau = sy_v3_add(sy_v3_mat_mul(&params->inertia_kg_m2[0][0], nu), sy_v3_cross(w, jw));

@@ -147,6 +147,8 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("tiltMax", "FLOAT", _U + "thrust.tilt_max_rad"),
             ("kq", "FLOAT", _U + "attitude.k_q_per_s2"),
             ("kw", "FLOAT", _U + "attitude.k_w_per_s"),
+            ("kqYaw", "FLOAT", _U + "attitude.k_q_yaw_per_s2"),
+            ("kwYaw", "FLOAT", _U + "attitude.k_w_yaw_per_s"),
             ("telemMs", "UINT16", "g_app.cfg.telemetry_ms"),
             ("trkTimeout", "FLOAT", "g_app.cfg.track_timeout_s"),
         ],

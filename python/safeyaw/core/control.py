@@ -77,6 +77,8 @@ def attitude_params_to_c(params: AttitudeParams) -> Any:  # a cffi struct pointe
     c = ffi.new("sy_ctl_attitude_params_t *")
     c.k_q_per_s2 = params.k_q_per_s2
     c.k_w_per_s = params.k_w_per_s
+    c.k_q_yaw_per_s2 = params.k_q_yaw_per_s2
+    c.k_w_yaw_per_s = params.k_w_yaw_per_s
     for i in range(3):
         for j in range(3):
             c.inertia_kg_m2[i][j] = float(params.inertia_kg_m2[i, j])

@@ -241,20 +241,29 @@ class AttitudeParams:
     Parameters
     ----------
     k_q_per_s2 : float, 1/s^2
-        k_q, > 0. Default 800 (chosen: small-angle stiffness k_q / 2 = (20 rad/s)^2).
+        k_q of roll and pitch (body x and y), > 0. Default 400 (chosen: with the motors'
+        72 ms lag tau the axis is tau s^3 + s^2 + k_w s + k_q / 2, damping 0.19; 800 gives
+        0.07, which rings when the mixer saturates, docs/controller.md).
     k_w_per_s : float, 1/s
-        k_omega, > 0. Default 40 (chosen: critically damped at 20 rad/s).
+        k_omega of roll and pitch, > 0. Default 40.
+    k_q_yaw_per_s2 : float, 1/s^2
+        Ours (the paper has one k_q): k_q of the yaw axis (body z), > 0. Default 800
+        (small-angle stiffness k_q / 2 = (20 rad/s)^2; the yaw shaping's limits use it).
+    k_w_yaw_per_s : float, 1/s
+        k_omega of the yaw axis, > 0. Default 40 (critically damped at 20 rad/s).
     inertia_kg_m2 : (3, 3) array_like, kg m^2
         J, symmetric positive definite. Default diag(16.571710, 16.655602, 29.261652) e-6
         (Förster 2015, DESIGN.md).
     """
 
-    k_q_per_s2: float = 800.0
+    k_q_per_s2: float = 400.0
     k_w_per_s: float = 40.0
+    k_q_yaw_per_s2: float = 800.0
+    k_w_yaw_per_s: float = 40.0
     inertia_kg_m2: np.ndarray = field(default_factory=_default_inertia)
 
     def __post_init__(self) -> None:
-        for name in ("k_q_per_s2", "k_w_per_s"):
+        for name in ("k_q_per_s2", "k_w_per_s", "k_q_yaw_per_s2", "k_w_yaw_per_s"):
             value = _finite(name, getattr(self, name))
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
@@ -510,7 +519,9 @@ def attitude_control(
     wdot_d = np.zeros(3) if wdot_d is None else _vector("wdot_d", wdot_d)
     q_e = quaternion_error(q, q_d)
     sgn = 1.0 if q_e[0] >= 0 else -1.0
-    nu = params.k_q_per_s2 * q_e[1:] * sgn + params.k_w_per_s * (w_d - w) + wdot_d
+    k_q = np.array([params.k_q_per_s2, params.k_q_per_s2, params.k_q_yaw_per_s2])
+    k_w = np.array([params.k_w_per_s, params.k_w_per_s, params.k_w_yaw_per_s])
+    nu = k_q * q_e[1:] * sgn + k_w * (w_d - w) + wdot_d
     j = params.inertia_kg_m2
     tau = j @ nu + np.cross(w, j @ w)
     return AttitudeCommand(tau_n_m=tau, nu_rad_s2=nu, q_e=q_e)

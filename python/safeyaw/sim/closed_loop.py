@@ -96,7 +96,7 @@ from numpy.typing import ArrayLike, NDArray
 from safeyaw.core._ffi import ffi, lib
 from safeyaw.errors import SafeyawError, Status
 from safeyaw.params import Sensor
-from safeyaw.reference.control import AttitudeParams, MixerParams
+from safeyaw.reference.control import MixerParams
 from safeyaw.reference.controller import (
     ControllerParams,
     ControllerState,
@@ -158,7 +158,8 @@ class FlightOptions:
     encounter_m : float or None, m
         Encounter distance of the lead-time metric; None: R + 0.5 m.
     attitude_gains : (k_q, k_w) or None
-        Attitude gains [1/s^2, 1/s]; None: the controller defaults.
+        Roll/pitch attitude gains [1/s^2, 1/s] (the yaw axis keeps its defaults); None:
+        the controller defaults.
     record : bool
         Keep the time series in :attr:`FlightResult.trace`.
     plant : {"compiled", "python"} or None
@@ -303,7 +304,7 @@ def controller_params(
             mass_kg=veh.mass_kg,
             min_vertical_force_n=0.1 * veh.mass_kg * base.thrust.gravity_m_s2,
         ),
-        attitude=AttitudeParams(k_q_per_s2=k_q, k_w_per_s=k_w, inertia_kg_m2=veh.inertia_kg_m2),
+        attitude=replace(att, k_q_per_s2=k_q, k_w_per_s=k_w, inertia_kg_m2=veh.inertia_kg_m2),
         mixer=MixerParams(
             arm_m=veh.arm_m,
             thrust_to_torque_m=veh.thrust_to_torque_m,

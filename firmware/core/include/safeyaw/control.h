@@ -91,8 +91,10 @@ typedef struct {
 } sy_ctl_attitude_target_t;
 
 typedef struct {
-    float k_q_per_s2;          /* k_q: quaternion error gain, > 0 [1/s^2] */
-    float k_w_per_s;           /* k_omega: rate error gain, > 0 [1/s] */
+    float k_q_per_s2;          /* k_q: roll/pitch quaternion error gain, > 0 [1/s^2] */
+    float k_w_per_s;           /* k_omega: roll/pitch rate error gain, > 0 [1/s] */
+    float k_q_yaw_per_s2;      /* k_q of the yaw axis (body z), > 0 [1/s^2] */
+    float k_w_yaw_per_s;       /* k_omega of the yaw axis, > 0 [1/s] */
     float inertia_kg_m2[3][3]; /* J: body inertia, symmetric positive definite [kg
                                   m^2] */
 } sy_ctl_attitude_params_t;
