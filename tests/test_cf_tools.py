@@ -18,12 +18,31 @@ import pytest
 pytest.importorskip("cflib")  # in the test extra; skipped only without it
 
 from safeyaw.cf.fake import FakeCrazyflie, ScriptedFlight
-from safeyaw.cf.link import AppMissingError, NoRadioError, UriError, connect
+from safeyaw.cf.link import AppMissingError, NoRadioError, UriError, close, connect
 from safeyaw.cf.logtool import DEFAULT_VARIABLES, log_to_csv, pack_blocks
 from safeyaw.cf.mixed_reality import stream_obstacles
 from safeyaw.cli import main
 from safeyaw.sim.obstacles import ObstacleSet
 from safeyaw.sim.scenario import load_scenario
+
+
+def test_close_stops_the_ping_thread_before_the_link() -> None:
+    """cflib's link-statistics ping thread must be stopped from the caller's thread before
+    close_link closes the socket it sends on (else its send error joins itself)."""
+    calls: list[str] = []
+
+    class Stats:
+        def stop(self) -> None:
+            calls.append("stats.stop")
+
+    class Cf:
+        link_statistics = Stats()
+
+        def close_link(self) -> None:
+            calls.append("close_link")
+
+    close(Cf())
+    assert calls == ["stats.stop", "close_link"]
 
 
 def test_pack_blocks_respects_26_bytes() -> None:

@@ -33,6 +33,7 @@ __all__ = [
     "NoRadioError",
     "UriError",
     "check_names",
+    "close",
     "connect",
     "validate_uri",
 ]
@@ -143,7 +144,21 @@ def connect(uri: str, timeout_s: float = 10.0, require_app: bool = True) -> Iter
             check_names(cf)
         yield cf
     finally:
-        cf.close_link()
+        close(cf)
+
+
+def close(cf: Any) -> None:
+    """Close a cflib ``Crazyflie``'s link, stopping its link-statistics ping thread first.
+
+    cflib's ping thread sends every 0.1 s; when one send meets the socket that
+    ``close_link`` has just closed, the driver's error callback ends in a
+    disconnected callback that joins the ping thread from itself (``RuntimeError:
+    cannot join current thread``, an unhandled exception in cflib's thread). Stopping
+    the statistics from this thread first leaves no sender behind."""
+    stats = getattr(cf, "link_statistics", None)
+    if stats is not None:
+        stats.stop()
+    cf.close_link()
 
 
 class AppChannel:
