@@ -195,36 +195,46 @@ static void sy_tracks_kalman_update(const sy_tracks_params_t *p, sy_track_t *tr,
     }
 }
 
-/* Apply the filter of tracks.h to slot tr (new says rule 1). */
-static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
-                                    const sy_detection_t *d, int is_new)
+/* One more sighting of the track, saturating at SY_TRACKS_SIGHTINGS_MAX. */
+static void sy_tracks_count_sighting(sy_track_t *tr)
 {
-    sy_status_t st = SY_OK;
-    float speed;
-    int k;
-    if (p->filter == SY_TRACK_FILTER_KALMAN) {
-        if (is_new || d->has_velocity) {
-            sy_tracks_kalman_start(p, tr, d);
-            tr->has_velocity = d->has_velocity ? 1 : 0;
-            if (is_new) {
-                tr->sightings = 1;
-                tr->manoeuvres = 0;
-            } else if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
-                tr->sightings++;
-            }
+    if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
+        tr->sightings++;
+    }
+}
+
+/* The Kalman filter's fix of slot tr: a new track or a detection carrying
+ * velocity (re)starts it, any other detection updates it. */
+static void sy_tracks_kalman_fix(const sy_tracks_params_t *p, sy_track_t *tr,
+                                 const sy_detection_t *d, int is_new)
+{
+    if (is_new || d->has_velocity) {
+        sy_tracks_kalman_start(p, tr, d);
+        tr->has_velocity = d->has_velocity ? 1 : 0;
+        if (is_new) {
+            tr->sightings = 1;
+            tr->manoeuvres = 0;
         } else {
-            float dt = d->t_s - tr->last_seen_s;
-            if (dt < p->min_dt_s || !(dt >= SY_TRACK_KALMAN_MIN_DT_S)) {
-                dt = 0.0f;
-            } else {
-                tr->has_velocity = 1;
-                if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
-                    tr->sightings++;
-                }
-            }
-            sy_tracks_kalman_update(p, tr, d, dt);
+            sy_tracks_count_sighting(tr);
         }
-    } else if (is_new) {
+    } else {
+        float dt = d->t_s - tr->last_seen_s;
+        if (dt < p->min_dt_s || !(dt >= SY_TRACK_KALMAN_MIN_DT_S)) {
+            dt = 0.0f;
+        } else {
+            tr->has_velocity = 1;
+            sy_tracks_count_sighting(tr);
+        }
+        sy_tracks_kalman_update(p, tr, d, dt);
+    }
+}
+
+/* The alpha-beta filter's fix of slot tr (rules 1-4 of tracks.h). */
+static void sy_tracks_alpha_beta_fix(const sy_tracks_params_t *p, sy_track_t *tr,
+                                     const sy_detection_t *d, int is_new)
+{
+    int k;
+    if (is_new) {
         for (k = 0; k < 3; ++k) {
             tr->position_m[k] = d->position_m[k];
             tr->velocity_m_s[k] = d->has_velocity ? d->velocity_m_s[k] : 0.0f;
@@ -238,9 +248,7 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
             tr->velocity_m_s[k] = d->velocity_m_s[k];
         }
         tr->has_velocity = 1;
-        if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
-            tr->sightings++;
-        }
+        sy_tracks_count_sighting(tr);
     } else {
         float dt = d->t_s - tr->last_seen_s;
         if (dt < p->min_dt_s || !(dt > 0.0f)) {
@@ -253,9 +261,7 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
                 tr->position_m[k] = d->position_m[k];
             }
             tr->has_velocity = 1;
-            if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
-                tr->sightings++;
-            }
+            sy_tracks_count_sighting(tr);
         } else {
             float gv = p->gain_vel / dt;
             for (k = 0; k < 3; ++k) {
@@ -264,10 +270,23 @@ static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
                 tr->position_m[k] = xp + p->gain_pos * e;
                 tr->velocity_m_s[k] += gv * e;
             }
-            if (tr->sightings < SY_TRACKS_SIGHTINGS_MAX) {
-                tr->sightings++;
-            }
+            sy_tracks_count_sighting(tr);
         }
+    }
+}
+
+/* Apply the filter of tracks.h to slot tr (new says rule 1), then bound the
+ * estimate and record the detection. */
+static sy_status_t sy_tracks_filter(const sy_tracks_params_t *p, sy_track_t *tr,
+                                    const sy_detection_t *d, int is_new)
+{
+    sy_status_t st = SY_OK;
+    float speed;
+    int k;
+    if (p->filter == SY_TRACK_FILTER_KALMAN) {
+        sy_tracks_kalman_fix(p, tr, d, is_new);
+    } else {
+        sy_tracks_alpha_beta_fix(p, tr, d, is_new);
     }
     speed = sy_tracks_norm3(tr->velocity_m_s);
     if (!(speed <= p->max_speed_m_s)) {
