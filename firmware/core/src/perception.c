@@ -322,7 +322,12 @@ sy_status_t sy_quality(const sy_sensor_t *sensor, const float *delta_rad, int n,
  * a3 = a1 c_k, checked against finite differences in tests/c/test_perception.c. */
 typedef struct {
     float cos_theta, sin_theta;
-    float g, y0, y1, e, x0, x1, a0, a1, a2, a3;
+    float sin2_gain;        /* g: Q^2 = 1 + g sin^2 */
+    float atan_x0, atan_x1; /* y0, y1: the atan2 denominator y0 - y1 c */
+    float atan_y_per_q;     /* e: the atan2 numerator over Q */
+    float log_u0, log_u1;   /* x0, x1: u = 1 + x0 - x1 c */
+    float w_log, w_atan;    /* a0, a1: H_k = a0 ln(u) + a1 c A / Q */
+    float w_dlog, w_datan;  /* a2, a3: dH_k/dtheta weights */
 } h_terms_t;
 
 static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
@@ -332,16 +337,16 @@ static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
     const float root = sqrtf(beta);
     const float inv_ck = 1.0f / ck, inv_root = 1.0f / root; /* two divisions, not five */
     sy_sincos(pois->theta_rad[k], &t->cos_theta, &t->sin_theta);
-    t->g = beta * r * r;
-    t->y0 = ck;
-    t->y1 = beta * r * rho;
-    t->e = rho * root;
-    t->x0 = beta * rho * rho * inv_ck;
-    t->x1 = 2.0f * beta * r * rho * inv_ck;
-    t->a0 = 0.5f * alpha * (inv_root * inv_root);
-    t->a1 = alpha * r * inv_root;
-    t->a2 = alpha * r * rho * inv_ck;
-    t->a3 = t->a1 * ck;
+    t->sin2_gain = beta * r * r;
+    t->atan_x0 = ck;
+    t->atan_x1 = beta * r * rho;
+    t->atan_y_per_q = rho * root;
+    t->log_u0 = beta * rho * rho * inv_ck;
+    t->log_u1 = 2.0f * beta * r * rho * inv_ck;
+    t->w_log = 0.5f * alpha * (inv_root * inv_root);
+    t->w_atan = alpha * r * inv_root;
+    t->w_dlog = alpha * r * rho * inv_ck;
+    t->w_datan = t->w_atan * ck;
 }
 
 /* H_k and dH_k/dtheta at one node, in *h and *dh. One VSQRT and one VDIV per term: the atan2
@@ -350,16 +355,16 @@ static void h_terms(const sy_pois_t *pois, int k, float rho, h_terms_t *t)
  * its mantissa in (0.7, 1.42]. */
 SY_INLINE void h_term(const h_terms_t *t, float c, float s, float *h, float *dh)
 {
-    const float q2 = 1.0f + t->g * (s * s); /* from sin: >= 1, no cancellation near c = 1 */
+    const float q2 = 1.0f + t->sin2_gain * (s * s); /* from sin: >= 1, no cancellation near c = 1 */
     const float q = sqrtf(q2);
-    const float x = t->y0 - t->y1 * c;
-    const float y = t->e * q;
+    const float x = t->atan_x0 - t->atan_x1 * c;
+    const float y = t->atan_y_per_q * q;
     /* atan2(y, x) = base + atan(n / d), |n / d| <= 1: steep (|x| <= y) as pi/2 - atan(x / y) */
     const int steep = fabsf(x) <= y;
     const float n = steep ? -x : y;
     const float d = steep ? y : x;
     const float base = steep ? SY_HALF_PI : ((x > 0.0f) ? 0.0f : SY_PI);
-    const sy_log1p_reduced_t log = sy_log1p_reduce(t->x0 - t->x1 * c);
+    const sy_log1p_reduced_t log = sy_log1p_reduce(t->log_u0 - t->log_u1 * c);
     const float log_den = log.den * log.mant;
     const float qd = q * d;
     const float inv = 1.0f / (qd * log_den);
@@ -369,8 +374,8 @@ SY_INLINE void h_term(const h_terms_t *t, float c, float s, float *h, float *dh)
     const float log_u = log.offset + sy_two_atanh_small(log.num * (log.mant * den_inv));
     const float inv_u = log.den * den_inv * log.inv_pow2;
     const float inv_q = d * inv_qd;
-    *h = t->a0 * log_u + t->a1 * c * angle_q;
-    *dh = s * (inv_q * inv_q) * (t->a2 * x * inv_u - t->a3 * angle_q);
+    *h = t->w_log * log_u + t->w_atan * c * angle_q;
+    *dh = s * (inv_q * inv_q) * (t->w_dlog * x * inv_u - t->w_datan * angle_q);
 }
 
 sy_status_t sy_radial_integral(const sy_pois_t *pois, const sy_sensor_t *sensor,
