@@ -1011,10 +1011,9 @@ static void qp_fill(const sy_qp_work_t *ws, const sy_qp_problem_t *p, const floa
  * the workspace. A row with c_k < outside (the distance from mu_d to the box)
  * may be violated everywhere in the box (the minimum over the box of
  * n_k . (mu - mu_d) is at most outside): only those rows are tested. */
-static SY_NOINLINE int qp_rows(sy_qp_work_t *work, const sy_qp_problem_t *problem, float outside)
+static SY_NOINLINE int qp_rows(sy_qp_work_t *restrict work, const sy_qp_problem_t *restrict problem,
+                               float outside)
 {
-    /* mu_d in registers: the stores to work could alias the problem. */
-    const float md0 = problem->mu_d[0], md1 = problem->mu_d[1], md2 = problem->mu_d[2];
     const int n = problem->n_cbf;
     float norm2_sum = 0.0f, b_sum = 0.0f, c_min = FLT_MAX;
     int c_min_row = -1, box_row = -1, feasible = 1, null_violated = 0;
@@ -1024,7 +1023,7 @@ static SY_NOINLINE int qp_rows(sy_qp_work_t *work, const sy_qp_problem_t *proble
             const float *a = problem->a_cbf[k];
             const float a0 = a[0], a1 = a[1], a2 = a[2], b = problem->b_cbf[k];
             const float norm2 = a0 * a0 + a1 * a1 + a2 * a2;
-            const float dot = a0 * md0 + a1 * md1 + a2 * md2;
+            const float dot = a0 * problem->mu_d[0] + a1 * problem->mu_d[1] + a2 * problem->mu_d[2];
             float inv = 1.0f, c;
             /* Range checks as sums: every norm2 <= sum <= 1e12 implies every
              * |A_kj| <= 1e6; NaN and inf fail them too. */

@@ -379,8 +379,9 @@ sy_status_t sy_tracks_update(sy_tracks_t *tracks, const sy_detection_t *detectio
     return st;
 }
 
-sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_set_t *out)
+sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_set_t *out_set)
 {
+    sy_obstacle_set_t *restrict out = out_set; /* the caller's set is not the table */
     sy_status_t st = SY_OK;
     int i, n = 0;
     float quarter_a2, timeout_s;
@@ -427,33 +428,27 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
             st = SY_CLAMPED;
         }
         {
-            /* Every input loaded before the first store (out may alias tracks as far as
-             * the compiler knows, so later loads would be repeated), and written out:
-             * -Os keeps a 3-trip loop rolled, its overhead was a fifth of the prediction.
-             * No acceleration is estimated in this version: 0. The axes share the
-             * covariance; an alpha-beta table keeps it at 0 and has quarter_a2 = 0, so
+            /* Written out per axis: -Os keeps a 3-trip loop rolled, and its overhead is a
+             * fifth of the prediction (out is restrict: its stores do not make the
+             * compiler reload the track). No acceleration is estimated in this version: 0. The axes
+             * share the covariance; an alpha-beta table keeps it at 0 and has quarter_a2 = 0, so
              * its variance is 0. The floor keeps rounding's tiny negatives out and lets a
              * NaN (a corrupt covariance) through, for the controller's input check. */
-            const float p0 = tr->position_m[0], p1 = tr->position_m[1], p2 = tr->position_m[2];
-            const float v0 = tr->velocity_m_s[0], v1 = tr->velocity_m_s[1],
-                        v2 = tr->velocity_m_s[2];
             const float var =
                 tr->var_pos_m2[0] + tau * (2.0f * tr->cov_pos_vel_m2_s[0] +
                                            tau * (tr->var_vel_m2_s2[0] + quarter_a2 * tau * tau));
-            const float radius = tr->radius_m;
-            const int id = tr->id;
             float *op = out->position_m[n], *ov = out->velocity_m_s[n], *oa = out->accel_m_s2[n];
-            op[0] = p0 + v0 * tau;
-            op[1] = p1 + v1 * tau;
-            op[2] = p2 + v2 * tau;
-            ov[0] = v0;
-            ov[1] = v1;
-            ov[2] = v2;
+            op[0] = tr->position_m[0] + tr->velocity_m_s[0] * tau;
+            op[1] = tr->position_m[1] + tr->velocity_m_s[1] * tau;
+            op[2] = tr->position_m[2] + tr->velocity_m_s[2] * tau;
+            ov[0] = tr->velocity_m_s[0];
+            ov[1] = tr->velocity_m_s[1];
+            ov[2] = tr->velocity_m_s[2];
             oa[0] = 0.0f;
             oa[1] = 0.0f;
             oa[2] = 0.0f;
-            out->id[n] = id;
-            out->radius_m[n] = radius;
+            out->id[n] = tr->id;
+            out->radius_m[n] = tr->radius_m;
             out->tau_s[n] = tau;
             out->position_var_m2[n] = var < 0.0f ? 0.0f : var;
         }
