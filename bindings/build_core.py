@@ -50,6 +50,24 @@ _CDEF_BLOCK = re.compile(r"/\* SY_CDEF_BEGIN \*/(.*?)/\* SY_CDEF_END \*/", re.S)
 _MACRO_SIZE = re.compile(r"\[([^\]]*[A-Za-z_][^\]]*)\]")
 _INT_DEFINE = re.compile(r"^#define\s+(SY_\w+)\s+(\d+)\b", re.M)
 _COMMENT = re.compile(r"/\*.*?\*/", re.S)
+# A private header included inside a cdef block: its struct is declared to cffi
+# without the fields from the SY_CDEF_OPAQUE marker on (a partial struct: cffi takes
+# the size and the layout from the compiler).
+_PRIVATE_INCLUDE = re.compile(r'^#include "(safeyaw/internal/\w+\.h)"$', re.M)
+_PRIVATE_STRUCT = re.compile(
+    r"typedef struct \{([^{}]*?)/\* SY_CDEF_OPAQUE\b[^{}]*?\}\s*(\w+);", re.S
+)
+
+
+def _private_cdef(match: re.Match[str]) -> str:
+    text = (INCLUDE / match.group(1)).read_text()
+    structs = [
+        f"typedef struct {{{m.group(1)}...; }} {m.group(2)};"
+        for m in _PRIVATE_STRUCT.finditer(text)
+    ]
+    if not structs:
+        raise ValueError(f"{match.group(1)}: no struct with an SY_CDEF_OPAQUE marker")
+    return "\n".join(structs)
 
 
 def _array_size(match: re.Match[str], macros: dict[str, int]) -> str:
@@ -67,7 +85,7 @@ def cdef_source() -> str:
         text = header.read_text()
         macros.update((k, int(v)) for k, v in _INT_DEFINE.findall(text))  # its own sizes
         for block in _CDEF_BLOCK.findall(text):
-            code = _COMMENT.sub("", block)
+            code = _COMMENT.sub("", _PRIVATE_INCLUDE.sub(_private_cdef, block))
             blocks.append(_MACRO_SIZE.sub(lambda m: _array_size(m, macros), code))
     return "\n".join(blocks)
 

@@ -1052,6 +1052,7 @@ sy_status_t sy_objective_prepare_explore(const sy_pois_t *pois, const sy_sensor_
     if (status == SY_OK) {
         work->explore_h = explore_h;
         add_explore(work);
+        work->explore_h = NULL; /* the caller's array is not kept past the call */
     }
     return status;
 }
@@ -1412,6 +1413,7 @@ SY_INLINE sy_status_t desired_yaw(const sy_pois_t *pois, const sy_sensor_t *sens
     }
     if (status == SY_OK && work->explore_h) {
         add_explore(work);
+        work->explore_h = NULL; /* the caller's array is not kept past the call */
     }
     if (status == SY_OK) {
         search_yaw(work, search, psi_prev_rad, result);

@@ -187,7 +187,6 @@ def _prepared(
         status = lib.sy_objective_prepare(*args, work)
     else:
         status = lib.sy_objective_prepare_explore(*args, _explore_values(explore), work)
-        work.explore_h = ffi.NULL  # read during the call only
     check(status, "objective")
     return work
 

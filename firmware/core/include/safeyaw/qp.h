@@ -115,39 +115,10 @@ typedef struct {
     int max_iter; /* active-set iterations per phase, [1, SY_QP_MAX_ITER_CAP] */
 } sy_qp_settings_t;
 
-/* Caller-owned workspace (sizeof, at most SY_QP_WORK_BUDGET_BYTES); contents are
- * scratch between calls.
- * CBF row k of the current phase's LDP is m_k = ((A_k .* xs) inv_k, g4) rho_k,
- * d_k = rho_k (c_k + beta), formed only when needed; of the fixed rows only the
- * CLF row is stored (the box and delta rows are +-e_j). */
-typedef struct {
-    float x0[4];                 /* unconstrained minimiser of the current phase */
-    float xs[4];                 /* D^-1/2: x = x0 + xs .* u */
-    float sh[4];                 /* D^1/2 = 1 / xs */
-    float g4;                    /* 4th entry of every CBF row before scaling (0 or -1) */
-    float beta;                  /* CBF shift of the phase: t_relax (main), -lift (phase 1) */
-    float rho0;                  /* rho_k of every CBF row of the phase; 0: rho[k] */
-    float inv[SY_MAX_OBSTACLES]; /* 1/|A_k|, 0 for null rows */
-    /* (b_k - A_k . mu_d)/|A_k|; FLT_MAX for null rows; c[N] = -FLT_MAX ends the scan */
-    float c[SY_MAX_OBSTACLES + 1];
-    float rho[SY_MAX_OBSTACLES]; /* |A_k|/|A_k .* xs| of the main phases, unequal h_diag */
-    float dfix[8];               /* LDP right-hand sides of the fixed rows */
-    float mclf[4];               /* unit LDP row of the CLF (the box rows are +-e_j) */
-    float clf_inv;               /* 1/|g .* xs| of the CLF row; 0: unused in this phase */
-    float u[4];                  /* LDP primal iterate */
-    unsigned long long in_set;   /* bit i: row i is in the working set */
-    int c_min_row;               /* non-null row of least c_k (first of ties), -1 if none */
-    int box_row;                 /* first row violated everywhere in the box, -1 if none */
-    int n_act;                   /* working-set size, [0, 4] */
-    int act[4];                  /* working-set row indices */
-    int extra;                   /* row added by the next warm start, -1 if none */
-    float lam[4];                /* dual iterate on the working set, >= 0 */
-    float dw[4];                 /* right-hand sides of the working-set rows */
-    float q[4][4];               /* Q: orthonormal columns q[k][.] of M_W^T (k < n_act) */
-    float r[4][4];               /* R: upper triangular, M_W^T = Q R; finite beyond n_act */
-    float rinv[4];               /* 1 / R[k][k], 0 from n_act on */
-    float y[4];                  /* R^-T d_W, 0 from n_act on */
-} sy_qp_work_t;
+/* Caller-owned workspace (sizeof at most SY_QP_WORK_BUDGET_BYTES, checked in qp.c):
+ * scratch between calls. Its fields are the solver's own, in a private header;
+ * nothing outside qp.c reads or writes them. */
+#include "safeyaw/internal/qp_work.h"
 
 typedef struct {
     float mu[3];         /* filtered command mu_d + mu_qp, in the box [m/s^2] */
