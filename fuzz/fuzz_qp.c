@@ -16,7 +16,10 @@
  * Invariants (abort on violation): a negative status leaves the result
  * byte-identical; any other status is OK, INFEASIBLE or ITERATION_LIMIT, equals
  * result.status, and mu is finite and inside [mu_min, mu_max], mu_qp = mu - mu_d
- * is finite, delta >= 0 is finite, iterations >= 0, phase in {0, 1, 2}.
+ * is finite, delta >= 0 is finite, iterations >= 0, phase in {0, 1, 2}; and an
+ * accepted problem obeys every input rule of qp.h (fz_rules_hold, written from the
+ * header's field comments, not from qp.c: the solver's cheap screens must never
+ * accept what its rules reject).
  */
 #include <float.h>
 #include <math.h>
@@ -44,6 +47,43 @@ static void fz_fail_at(int line)
     abort();
 }
 #define fz_fail() fz_fail_at(__LINE__)
+
+/* 1 if every value of v is finite with |v_i| <= SY_QP_MAX_ABS. */
+static int fz_bounded(const float *v, int n)
+{
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(v[i]) || fabsf(v[i]) > SY_QP_MAX_ABS) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* The input rules of qp.h's sy_qp_problem_t and sy_qp_settings_t. */
+static int fz_rules_hold(const sy_qp_problem_t *pb, const sy_qp_settings_t *settings)
+{
+    float hmin = FLT_MAX, hmax = 0.0f;
+    if (pb->n_cbf < 0 || pb->n_cbf > SY_MAX_OBSTACLES || settings->max_iter < 1 ||
+        settings->max_iter > SY_QP_MAX_ITER_CAP) {
+        return 0;
+    }
+    if (!fz_bounded(&pb->a_cbf[0][0], 3 * pb->n_cbf) || !fz_bounded(pb->b_cbf, pb->n_cbf) ||
+        !fz_bounded(pb->a_clf, 3) || !fz_bounded(&pb->b_clf, 1) || !fz_bounded(pb->mu_d, 3) ||
+        !fz_bounded(pb->mu_min, 3) || !fz_bounded(pb->mu_max, 3)) {
+        return 0;
+    }
+    for (int j = 0; j < 3; j++) {
+        const float h = pb->h_diag[j];
+        if (!(h >= SY_QP_WEIGHT_MIN && h <= SY_QP_WEIGHT_MAX) ||
+            !(pb->mu_min[j] <= pb->mu_max[j])) {
+            return 0;
+        }
+        hmin = h < hmin ? h : hmin;
+        hmax = h > hmax ? h : hmax;
+    }
+    return pb->xi >= SY_QP_WEIGHT_MIN && pb->xi <= SY_QP_WEIGHT_MAX &&
+           hmax <= SY_QP_H_RATIO_MAX * hmin;
+}
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
@@ -99,6 +139,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     }
     if (status != SY_OK && status != SY_QP_INFEASIBLE && status != SY_QP_ITERATION_LIMIT) {
         fz_fail();
+    }
+    if (!fz_rules_hold(&pb, &settings)) {
+        fz_fail(); /* an input that breaks a rule was accepted */
     }
     if ((int)status != res.status || res.iterations < 0 || res.phase < 0 || res.phase > 2) {
         fz_fail();

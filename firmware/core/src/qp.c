@@ -56,6 +56,11 @@ static sy_status_t qp_check(const float *v, int n, float bound)
     return SY_OK;
 }
 
+/* The input rules of qp.h, the one statement of them: the status of the first one
+ * broken, SY_OK if none. sy_qp_solve calls it only for inputs its cheap screens
+ * (qp_scalars_ok, qp_rows' sums) do not pass; those test sufficient conditions
+ * for these rules, never weaker ones (tests/test_qp_validation.py breaks each rule
+ * alone, tests/fuzz/fuzz_qp.c all at once). */
 static sy_status_t qp_validate(const sy_qp_problem_t *p, const sy_qp_settings_t *settings)
 {
     sy_status_t st;
