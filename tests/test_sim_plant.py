@@ -31,6 +31,7 @@ from safeyaw.sim.plant import (
     step,
     step_batch,
     yaw_from_quat,
+    yaw_from_quats,
 )
 
 P = CRAZYFLIE_21
@@ -41,6 +42,17 @@ def run(state, cmd, n, params=P, dt=DT):
     for _ in range(n):
         state = step(state, cmd, dt, params)
     return state
+
+
+def test_yaw_of_quaternions_is_the_heading_of_body_x():
+    """Reference: the rotation matrix's first column (R e_x), projected on the plane."""
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    expected = [math.atan2(rotation_matrix(qi)[1, 0], rotation_matrix(qi)[0, 0]) for qi in q]
+    np.testing.assert_allclose(yaw_from_quats(q), expected, atol=1e-12)
+    assert [yaw_from_quat(qi) for qi in q] == list(yaw_from_quats(q))
+    assert isinstance(yaw_from_quat(q[0]), float)
 
 
 def test_hover_equilibrium_holds_position_and_attitude():

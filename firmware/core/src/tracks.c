@@ -430,7 +430,7 @@ sy_status_t sy_tracks_predict(const sy_tracks_t *tracks, float t_s, sy_obstacle_
         {
             /* Written out per axis: -Os keeps a 3-trip loop rolled, and its overhead is a
              * fifth of the prediction (out is restrict: its stores do not make the
-             * compiler reload the track). No acceleration is estimated in this version: 0. The axes
+             * compiler reload the track). No acceleration is estimated: 0. The axes
              * share the covariance; an alpha-beta table keeps it at 0 and has quarter_a2 = 0, so
              * its variance is 0. The floor keeps rounding's tiny negatives out and lets a
              * NaN (a corrupt covariance) through, for the controller's input check. */

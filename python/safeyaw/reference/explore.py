@@ -29,6 +29,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from safeyaw.angles import wrap_pi
 from safeyaw.params import Sensor
 
 __all__ = [
@@ -144,7 +145,7 @@ def explore_values(
     c = np.asarray(clear, dtype=float)
     theta = bearings()
     rho, sigma = sensor.range, sensor.half_fov
-    off = np.remainder(theta - camera_yaw_rad + math.pi, 2.0 * math.pi) - math.pi
+    off = wrap_pi(theta - camera_yaw_rad)
     v = np.asarray(v_m_s, dtype=float)
     decay = math.exp(-max(dt_s, 0.0) * (speed_m_s + math.hypot(v[0], v[1])) / rho)
     c_new = np.where(np.abs(off) <= sigma, 1.0, c * decay)

@@ -113,6 +113,7 @@ from safeyaw.sim.plant import (
     make_state,
     quat_from_yaw,
     yaw_from_quat,
+    yaw_from_quats,
 )
 from safeyaw.sim.scenario import Scenario, min_distance_no_avoidance
 
@@ -520,7 +521,7 @@ def fly(
             "r_m": pos_log,
             "r_d_m": rd_all,
             "v_m_s": vel_log,
-            "yaw_rad": _yaw_array(q_log),
+            "yaw_rad": yaw_from_quats(q_log),
             "psi_d_rad": log.psi[:n_done],
             "mu_m_s2": mu_arr,
             "qp_status": log.qp[:n_done],
@@ -793,13 +794,6 @@ def run_flight(
 # ------------------------------------------------------------------ metrics
 
 
-def _yaw_array(q: np.ndarray) -> np.ndarray:
-    """Yaw of body x projected on the plane, for (T, 4) quaternions [w, x, y, z]."""
-    w, x, y, z = np.asarray(q).T
-    yaw: np.ndarray = np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
-    return yaw
-
-
 def _share(mask: np.ndarray, where: np.ndarray | None = None) -> float | None:
     if where is not None:
         mask = mask[where]
@@ -877,7 +871,7 @@ def _view_shares(
     (the camera's rule, on the truth), the same among ticks in which it is within range,
     and the share for the nearest obstacle."""
     cam = scenario.camera
-    yaw = _yaw_array(q)
+    yaw = yaw_from_quats(q)
     rows = np.arange(len(dist))
     risky = np.argmin(h, axis=1)
     near = np.argmin(dist, axis=1)

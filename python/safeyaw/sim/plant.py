@@ -74,6 +74,7 @@ __all__ = [
     "step",
     "step_batch",
     "yaw_from_quat",
+    "yaw_from_quats",
 ]
 
 STATE_SIZE = 17
@@ -698,10 +699,16 @@ def yaw_from_quat(q: _Vec) -> float:
     """Inertial yaw of the body x axis (the camera axis) projected on the horizontal plane, rad.
 
     This is the psi of the paper's perception: atan2 of the world y and x components of
-    R(q) e_x, in (-pi, pi].
+    R(q) e_x, in (-pi, pi], for one quaternion [w, x, y, z].
     """
-    w, x, y, z = q
-    return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    return float(yaw_from_quats(np.asarray(q, dtype=np.float64)))
+
+
+def yaw_from_quats(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`yaw_from_quat` of each quaternion of ``q`` (shape (..., 4)), rad."""
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    yaw: NDArray[np.float64] = np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    return yaw
 
 
 def angular_momentum_world(

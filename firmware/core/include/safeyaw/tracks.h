@@ -51,7 +51,7 @@
  *     and |pv| <= sqrt(pp vv) against float32 rounding).
  *  The speed cap and the position clamp are those of the alpha-beta filter.
  *
- * Acceleration: this version estimates none (constant-velocity model, as the
+ * Acceleration: none is estimated (constant-velocity model, as the
  * paper's obstacles); accel_m_s2 is 0 in the tracks and the prediction reports
  * 0, which the controller takes as such.
  *
@@ -131,7 +131,7 @@ typedef struct {
     int has_velocity;      /* 1: velocity_m_s is an estimate or a measurement, 0: still 0 [-] */
     float position_m[3];   /* position estimate at last_seen_s [m] */
     float velocity_m_s[3]; /* velocity estimate [m/s] */
-    float accel_m_s2[3];   /* acceleration estimate, 0 in this version [m/s^2] */
+    float accel_m_s2[3];   /* acceleration estimate, 0: none is estimated [m/s^2] */
     float radius_m;        /* latest detected radius [m] */
     float last_seen_s;     /* time of the latest detection [s] */
     float var_pos_m2[3];   /* Kalman: pp per axis, position variance at last_seen_s [m^2] */
@@ -156,7 +156,7 @@ typedef struct {
     int id[SY_MAX_OBSTACLES];                /* track ids [-] */
     float position_m[SY_MAX_OBSTACLES][3];   /* predicted centre r_c [m] */
     float velocity_m_s[SY_MAX_OBSTACLES][3]; /* predicted velocity v_c [m/s] */
-    float accel_m_s2[SY_MAX_OBSTACLES][3];   /* acceleration a_c (0 in this version) [m/s^2] */
+    float accel_m_s2[SY_MAX_OBSTACLES][3];   /* acceleration a_c (0: none is estimated) [m/s^2] */
     float radius_m[SY_MAX_OBSTACLES];        /* obstacle radius [m] */
     float tau_s[SY_MAX_OBSTACLES]; /* tau_k: time since last seen, >= 0 (eq. Dissipation) [s] */
     float position_var_m2[SY_MAX_OBSTACLES]; /* variance of the predicted centre per axis
