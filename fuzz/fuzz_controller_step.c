@@ -140,6 +140,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     if (f.n > 0) { /* read last, so the older corpus inputs decode as before */
         params.cbf_reversal = fz_u8(&f) & 1;
     }
+    if (f.n > 0) { /* likewise: the floor barrier and its height */
+        params.cbf_floor = fz_u8(&f) & 1;
+        params.cbf_floor_m = fz_float(&f, 2.0f);
+    }
 
     memset(&out, 0xA5, sizeof out);
     memcpy(&out_before, &out, sizeof out);

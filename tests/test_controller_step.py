@@ -462,6 +462,9 @@ BAD_C = [
     ("state", "psi_cmd_rad", 51.0, Status.ERR_RANGE),
     ("state", "yaw_rate_rad_s", math.inf, Status.ERR_NONFINITE),
     ("params", "safety_filter", 2, Status.ERR_RANGE),
+    ("params", "cbf_floor", 2, Status.ERR_RANGE),
+    ("params", "cbf_floor_m", math.nan, Status.ERR_NONFINITE),
+    ("params", "cbf_floor_m", 2e3, Status.ERR_RANGE),
     ("params", "safety_factor", 0.5, Status.ERR_RANGE),
     ("params", "uav_radius_m", math.nan, Status.ERR_NONFINITE),
     ("params", "mu_min_m_s2.0", 6.0, Status.ERR_RANGE),  # above mu_max
@@ -572,6 +575,8 @@ BAD_PY = [
     (lambda: ControllerParams(xi=0.0), "xi"),
     (lambda: ControllerParams(qp_max_iter=0), "qp_max_iter"),
     (lambda: ControllerParams(safety_filter=1), "safety_filter"),
+    (lambda: ControllerParams(cbf_floor=1), "cbf_floor"),
+    (lambda: ControllerParams(cbf_floor_m=2e3), "cbf_floor_m"),
     (lambda: ControllerParams(cbf_zeta=0.5), "zeta"),
     (lambda: ControllerParams(fixed_yaw_rad=math.inf), "fixed_yaw_rad"),
     (lambda: ControllerParams(look_ahead_min_speed_m_s=0.0), "look_ahead_min_speed_m_s"),

@@ -378,6 +378,10 @@ PARAM_ADD(PARAM_FLOAT, zeta, &g_app.ctl.user.cbf_zeta)
 PARAM_ADD(PARAM_FLOAT, omegaN, &g_app.ctl.user.cbf_omega_n_rad_s)
 /** @brief ours: 1 barriers assume an obstacle may reverse unseen, 0 the paper's CBF */
 PARAM_ADD(PARAM_INT32, reversal, &g_app.ctl.user.cbf_reversal)
+/** @brief ours: 1 the floor barrier bounds mu_z from below (never past the nominal), 0 off */
+PARAM_ADD(PARAM_INT32, floor, &g_app.ctl.user.cbf_floor)
+/** @brief the floor barrier's height [m] */
+PARAM_ADD(PARAM_FLOAT, floorZ, &g_app.ctl.user.cbf_floor_m)
 /** @brief R_k = safetyFactor (radius_k + uavRadius) */
 PARAM_ADD(PARAM_FLOAT, safetyFactor, &g_app.ctl.user.safety_factor)
 /** @brief radius of the sphere enclosing the UAV [m] */

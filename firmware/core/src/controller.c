@@ -80,6 +80,8 @@ sy_controller_params_t sy_controller_params_default(void)
     p.cbf_sigma_k = 0.0f;      /* [-] off: the paper's CBF */
     p.cbf_reversal = 1;        /* ours: on (controller.h; docs/tracks.md) */
     p.cbf_margin_max_m = 0.3f; /* [m] about R of the study's obstacles (1.5 (0.1 + 0.0685)) */
+    p.cbf_floor = 1;           /* ours: on (controller.h; docs/controller.md) */
+    p.cbf_floor_m = 0.3f;      /* [m] chosen here: above the ground effect (docs/controller.md) */
     for (i = 0; i < 3; i++) {
         p.mu_min_m_s2[i] = -3.0f; /* [m/s^2] chosen here (controller.h) */
         p.mu_max_m_s2[i] = 3.0f;  /* [m/s^2] chosen here */
@@ -168,7 +170,7 @@ static SY_NOINLINE sy_status_t sy_step_check_params(const sy_controller_params_t
 
     if (!(sy_nan_unless_finite(p->safety_factor) + sy_nan_unless_finite(p->uav_radius_m) +
               sy_nan_unless_finite(p->cbf_sigma_k) + sy_nan_unless_finite(p->cbf_margin_max_m) +
-              sy_nan_unless_finite(p->fixed_yaw_rad) +
+              sy_nan_unless_finite(p->cbf_floor_m) + sy_nan_unless_finite(p->fixed_yaw_rad) +
               sy_nan_unless_finite(p->look_ahead_min_speed_m_s) +
               sy_nan_unless_finite(p->yaw_rate_max_rad_s) +
               sy_nan_unless_finite(p->yaw_accel_max_rad_s2) +
@@ -180,13 +182,14 @@ static SY_NOINLINE sy_status_t sy_step_check_params(const sy_controller_params_t
     }
     if (p->yaw_method < SY_YAW_SAFETY_AWARE || p->yaw_method > SY_YAW_SAFETY_EXPLORE ||
         (p->safety_filter != 0 && p->safety_filter != 1) ||
-        (p->yaw_shaping != 0 && p->yaw_shaping != 1)) {
+        (p->yaw_shaping != 0 && p->yaw_shaping != 1) || (p->cbf_floor != 0 && p->cbf_floor != 1)) {
         return SY_ERR_RANGE;
     }
     if (!(p->safety_factor >= 1.0f && p->safety_factor <= 100.0f) ||
         !(p->uav_radius_m >= 0.0f && p->uav_radius_m <= 10.0f) ||
         !(p->cbf_sigma_k >= 0.0f && p->cbf_sigma_k <= 10.0f) ||
         !(p->cbf_margin_max_m >= 0.0f && p->cbf_margin_max_m <= 10.0f) ||
+        !(fabsf(p->cbf_floor_m) <= SY_DISTANCE_MAX_M) ||
         !(fabsf(p->fixed_yaw_rad) <= SY_MAX_ABS_ANGLE_RAD) ||
         !(p->look_ahead_min_speed_m_s > 0.0f && p->look_ahead_min_speed_m_s <= 1.0e3f) ||
         !(p->yaw_rate_max_rad_s > 0.0f && p->yaw_rate_max_rad_s <= 100.0f) ||
@@ -591,6 +594,16 @@ static SY_NOINLINE sy_status_t sy_step_filter(const sy_controller_params_t *p,
     }
     qp->b_clf = work->clf.b;
     qp->xi = p->xi;
+    if (p->cbf_floor) {
+        /* eq. CBF on B = z - z_floor (B'' = mu_z): mu_z >= -(2 zeta omega_n v_z + omega_n^2 B),
+         * never above mu_d,z (a landing's own descent stays allowed) nor the box's top */
+        const float k1 = 2.0f * p->cbf_zeta * p->cbf_omega_n_rad_s;
+        const float k0 = p->cbf_omega_n_rad_s * p->cbf_omega_n_rad_s;
+        float lo = -(k1 * in->v_m_s[2] + k0 * (in->r_m[2] - p->cbf_floor_m));
+        lo = lo < work->mu_d[2] ? lo : work->mu_d[2];
+        lo = lo < qp->mu_max[2] ? lo : qp->mu_max[2];
+        qp->mu_min[2] = lo > qp->mu_min[2] ? lo : qp->mu_min[2];
+    }
     s = sy_qp_solve(qp, &p->qp, &work->qp, &work->qp_result);
     if (s < 0) {
         return s;

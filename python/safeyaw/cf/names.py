@@ -123,6 +123,8 @@ APP_PARAMS: tuple[Entry, ...] = tuple(
             ("zeta", "FLOAT", _U + "cbf_zeta"),
             ("omegaN", "FLOAT", _U + "cbf_omega_n_rad_s"),
             ("reversal", "INT32", _U + "cbf_reversal"),
+            ("floor", "INT32", _U + "cbf_floor"),
+            ("floorZ", "FLOAT", _U + "cbf_floor_m"),
             ("safetyFactor", "FLOAT", _U + "safety_factor"),
             ("uavRadius", "FLOAT", _U + "uav_radius_m"),
             ("hX", "FLOAT", _U + "h_diag[0]"),

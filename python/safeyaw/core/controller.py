@@ -74,6 +74,8 @@ def controller_params_to_c(params: ControllerParams) -> Any:  # a cffi struct po
     c.cbf_sigma_k = params.cbf_sigma_k
     c.cbf_reversal = 1 if params.cbf_reversal else 0
     c.cbf_margin_max_m = params.cbf_margin_max_m
+    c.cbf_floor = 1 if params.cbf_floor else 0
+    c.cbf_floor_m = params.cbf_floor_m
     for i in range(3):
         c.mu_min_m_s2[i] = float(params.mu_min_m_s2[i])
         c.mu_max_m_s2[i] = float(params.mu_max_m_s2[i])

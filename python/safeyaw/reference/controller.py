@@ -72,6 +72,7 @@ __all__ = [
     "VehicleState",
     "YawMethod",
     "controller_step",
+    "floor_bound",
     "shape_yaw",
 ]
 
@@ -206,6 +207,12 @@ class ControllerParams:
     cbf_margin_max_m : float, m
         Bound of the sum of those two margins, in [0, 10]. Default 0.3 (about R of the
         study's obstacles).
+    cbf_floor : bool
+        Ours, not the paper's (False: off). Default True: the floor barrier, eq. CBF on
+        B = z - cbf_floor_m, bounds mu_z from below (:func:`floor_bound`), so the filter's
+        corrections never drive the vehicle into the floor.
+    cbf_floor_m : float, m
+        The floor barrier's height, |.| <= 1e3. Default 0.3 (docs/controller.md).
     mu_min_m_s2, mu_max_m_s2 : (3,) array_like, m/s^2
         QP box, mu_min <= mu_max, |.| <= 1e6. Default [-3, -3, -3] / [3, 3, 2]: at the
         corner m |mu - g| is 76 % of 4 x 0.12 N, leaving attitude headroom (controller.h).
@@ -252,6 +259,8 @@ class ControllerParams:
     cbf_sigma_k: float = 0.0
     cbf_reversal: bool = True
     cbf_margin_max_m: float = 0.3
+    cbf_floor: bool = True
+    cbf_floor_m: float = 0.3
     mu_min_m_s2: np.ndarray = field(default_factory=lambda: _box(-3.0))
     mu_max_m_s2: np.ndarray = field(default_factory=lambda: np.array([3.0, 3.0, 2.0]))
     h_diag: np.ndarray = field(default_factory=lambda: _box(1.0))
@@ -318,6 +327,9 @@ class ControllerParams:
         set_(self, "look_ahead_min_speed_m_s", speed)
         if not isinstance(self.cbf_reversal, bool):
             raise ValueError(f"cbf_reversal must be a bool, got {self.cbf_reversal!r}")
+        if not isinstance(self.cbf_floor, bool):
+            raise ValueError(f"cbf_floor must be a bool, got {self.cbf_floor!r}")
+        set_(self, "cbf_floor_m", _in("cbf_floor_m", self.cbf_floor_m, -1e3, 1e3, " m"))
         if not isinstance(self.yaw_shaping, bool):
             raise ValueError(f"yaw_shaping must be a bool, got {self.yaw_shaping!r}")
         for name, top, unit in (
@@ -636,6 +648,28 @@ def _perceive(
     return wrap_pi(psi_d), gamma_max, status
 
 
+def floor_bound(
+    z_m: float,
+    v_z_m_s: float,
+    mu_d_z_m_s2: float,
+    lo_m_s2: float,
+    hi_m_s2: float,
+    params: ControllerParams,
+) -> float:
+    """The QP box's lower bound of mu_z with the floor barrier (ours), m/s^2.
+
+    Eq. CBF for the barrier B = z - z_floor, whose second derivative is mu_z itself,
+    asks B'' + 2 zeta omega_n B' + omega_n^2 B >= 0, i.e.
+    mu_z >= -(2 zeta omega_n v_z + omega_n^2 (z - z_floor)). That bound is lowered to
+    the nominal mu_d,z when it lies above it (the filter may keep the nominal's own
+    descent, a landing, but adds none), and to the box's top; the box's bottom stays
+    the floor of the result.
+    """
+    w, zeta = params.cbf_omega_n_rad_s, params.cbf_zeta
+    barrier = -(2.0 * zeta * w * v_z_m_s + w * w * (z_m - params.cbf_floor_m))
+    return max(lo_m_s2, min(barrier, mu_d_z_m_s2, hi_m_s2))
+
+
 def controller_step(
     vehicle: VehicleState,
     setpoint: Setpoint,
@@ -793,6 +827,9 @@ def controller_step(
     )
     clf = clf_row(r, v, setpoint.r_d_m, setpoint.v_d_m_s, params.clf, setpoint.a_d_m_s2)
     lo, hi = params.mu_min_m_s2, params.mu_max_m_s2
+    if params.safety_filter and params.cbf_floor:
+        lo = lo.copy()
+        lo[2] = floor_bound(r[2], v[2], mu_d[2], lo[2], hi[2], params)
     if params.safety_filter:
         a_cbf = np.array([row.a for row in rows]).reshape(n, 3)
         b_cbf = np.array([row.b for row in rows])

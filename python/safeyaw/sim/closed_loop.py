@@ -291,6 +291,8 @@ def controller_params(
         cbf_sigma_k=scenario.safety.uncertainty_k,
         cbf_reversal=scenario.safety.reversal,
         cbf_margin_max_m=scenario.safety.uncertainty_max_m,
+        cbf_floor=scenario.safety.floor,
+        cbf_floor_m=scenario.safety.floor_m,
         uav_radius_m=veh.uav_radius_m,
         perception=replace(base.perception, sensor=sensor),
         yaw_method=ym,

@@ -610,12 +610,22 @@ class SafetyConfig(_Section):
     uncertainty_max_m : float, m
         Bound of the sum of the two margins, in [0, 10]. 0.3 m: about the barrier radius R
         of the study's obstacles, so an old track's barrier at most doubles.
+    floor : bool
+        Ours, not the paper's (false: off). Default true: the floor barrier, eq. CBF on
+        B = z - floor_m as a lower bound of mu_z that never exceeds the nominal's (the
+        controller's ``cbf_floor``): the filter's dodges never take the vehicle into the
+        floor (docs/controller.md, "Floor barrier").
+    floor_m : float, m
+        Its height, in [0, 10]. 0.3 m: above the ground effect of the Crazyflie's 45 mm
+        propellers (about two diameters) with the vertical tracking error's margin.
     """
 
     safety_factor: float = 1.5
     uncertainty_k: float = 0.0
     reversal: bool = True
     uncertainty_max_m: float = 0.3
+    floor: bool = True
+    floor_m: float = 0.3
 
     _SECTION: ClassVar[str] = "safety"
     _SPEC: ClassVar[dict[str, tuple[Any, ...]]] = {
@@ -623,6 +633,8 @@ class SafetyConfig(_Section):
         "uncertainty_k": ("num", 0.0, 10.0),
         "reversal": ("bool",),
         "uncertainty_max_m": ("num", 0.0, 10.0),
+        "floor": ("bool",),
+        "floor_m": ("num", 0.0, 10.0),
     }
 
 

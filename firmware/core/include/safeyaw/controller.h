@@ -147,6 +147,10 @@ typedef struct {
                                2 |v_k| tau_k and B' takes no credit for it moving away
                                (sy_cbf_params_t.reversal; docs/tracks.md) */
     float cbf_margin_max_m; /* bound of the sum of those two margins, [0, 10] [m] */
+    int cbf_floor;          /* ours, not the paper's (0: off; 1: on): the floor barrier,
+                               eq. CBF on B = z - cbf_floor_m as a lower bound of mu_z that
+                               never exceeds the nominal mu_d,z (docs/controller.md) */
+    float cbf_floor_m;      /* its height, |.| <= SY_DISTANCE_MAX_M [m] */
     float mu_min_m_s2[3];   /* QP box lower bound, <= mu_max, |.| <= SY_QP_MAX_ABS
                                [m/s^2] */
     float mu_max_m_s2[3];   /* QP box upper bound [m/s^2] */
