@@ -283,6 +283,18 @@ class ControllerRow:
     cycles_mean: float
     cycles_max: int
     cycles_wait_mean: float  # 5 wait states + crude ART cache, cold
+    cycles: tuple[int, ...] = ()  # every state's cycles, in state order
+
+    def spread(self, target: int) -> str:
+        """Median, 90th percentile and how many states exceed ``target`` cycles."""
+        if not self.cycles:
+            return "spread not recorded"
+        c = np.asarray(self.cycles)
+        above = int(np.count_nonzero(c > target))
+        return (
+            f"median {np.median(c):,.0f}, p90 {np.percentile(c, 90):,.0f}, "
+            f"{above} of {c.size} states above {target:,d}"
+        )
 
     @property
     def us_mean(self) -> float:
@@ -328,6 +340,7 @@ def run_controller_table(
                 float(np.mean(cyc)),
                 int(max(cyc)),
                 float(np.mean(cyw)),
+                tuple(int(c) for c in cyc),
             )
             if progress:
                 progress(f"controller N={n:2d} {label}: {row.cycles_mean:,.0f} cycles")
@@ -345,7 +358,8 @@ def target_verdict(rows: list[ControllerRow]) -> str:
         f"  target (issue 3: N=2, safety-aware, 9°, <= {TARGET_CYCLES:,d} cycles = "
         f"{TARGET_CYCLES / CLOCK_HZ * 1e6:.0f} us): {'MET' if met else 'NOT MET'}, "
         f"worst {row.cycles_max:,d} cycles ({row.us_max:.1f} us, mean {row.cycles_mean:,.0f}); "
-        f"stretch <= {STRETCH_CYCLES:,d}: {'met' if stretch else 'not met'}"
+        f"stretch <= {STRETCH_CYCLES:,d}: {'met' if stretch else 'not met'}; "
+        f"{row.spread(TARGET_CYCLES)}"
     ]
     for n, target in EXPLORE_TARGETS.items():
         ex = next((r for r in rows if r.n == n and r.method == "safety-aware-explore"), None)
@@ -353,7 +367,7 @@ def target_verdict(rows: list[ControllerRow]) -> str:
             lines.append(
                 f"  target (issue 14: N={n}, safety-aware-explore, worst state <= {target:,d}): "
                 f"{'MET' if ex.cycles_max <= target else 'NOT MET'}, worst {ex.cycles_max:,d} "
-                f"(mean {ex.cycles_mean:,.0f}, {ex.cases} states)"
+                f"(mean {ex.cycles_mean:,.0f}; {ex.spread(target)})"
             )
     return "\n".join(lines)
 
